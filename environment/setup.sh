@@ -1,0 +1,29 @@
+#!/usr/bin/env bash
+# Make .venv with the pinned environment, install caevpr in editable mode and register the Jupyter
+# kernel "caevpr" that papermill runs the stage notebooks with. Idempotent: when .venv is already up to
+# date with the pins it does nothing (a stamp holds the hash of the pins and of pyproject.toml).
+set -euo pipefail
+cd "$(dirname "$0")/.."
+
+PYTHON=${PYTHON:-python3.11}
+command -v "$PYTHON" >/dev/null 2>&1 || PYTHON=python3
+VENV=.venv
+STAMP=$VENV/.caevpr-setup
+want=$(cat environment/requirements.txt pyproject.toml | sha256sum | cut -d' ' -f1)
+
+if [ -x "$VENV/bin/python" ] && [ -f "$STAMP" ] && [ "$(cat "$STAMP")" = "$want" ] \
+   && "$VENV/bin/python" -c "import caevpr" 2>/dev/null; then
+  echo "environment: .venv is up to date"
+  exit 0
+fi
+
+echo "environment: setting up .venv with $($PYTHON --version) (torch is large; the first run takes minutes)"
+[ -x "$VENV/bin/python" ] || "$PYTHON" -m venv "$VENV"
+rm -f "$STAMP"
+quiet() { grep -v -E "is ignored: it is neither a file nor a directory" || true; }
+"$VENV/bin/python" -m pip install -q -r environment/requirements.txt 2>&1 | quiet
+"$VENV/bin/python" -m pip install -q --no-deps -e . 2>&1 | quiet
+"$VENV/bin/python" -m ipykernel install --sys-prefix --name caevpr --display-name "caevpr (.venv)" >/dev/null
+"$VENV/bin/python" -c "import caevpr, torch, papermill, dvc" # fail here, not later, if something is missing
+echo "$want" > "$STAMP"
+echo "environment: ready (activate with: . .venv/bin/activate)"

@@ -1,0 +1,44 @@
+# Parameters of the caevpr pipeline, grouped by the stage that reads them.
+# Checked by src/caevpr/params.py before any work: an unknown key, a wrong type or an out-of-range
+# value stops with a message naming the key. Try a variant without editing: dvc exp run -S split.buffer_m=40
+
+data:                        # the dataset every stage after `demo` reads (only ever read)
+  kind: robotcar_sdk         # <root>/<run>/stereo/centre/<timestamp>.png (Bayer GBRG) + <root>/<run>/gps/ins.csv
+  root: data/demo            # written by the demo stage; point at a RobotCar download for real data
+  environment: synthetic town
+  skip_unreadable: false     # true: skip and count unreadable images instead of stopping
+  traversals:                # folder under root, and its appearance condition (a label for tables)
+    - {name: sun_cloud, condition: sun/cloud}
+    - {name: night, condition: night}
+    - {name: autumn, condition: autumn}
+    - {name: snow, condition: snow}
+
+demo:                        # the synthetic smoke-test town (not a benchmark)
+  seed: 7
+  blocks: 7                  # a blocks x blocks grid of city blocks
+  block_m: 80.0
+  street_m: 14.0             # kerb to kerb plus sidewalks
+  route_m: 2000.0            # length of the route driven by every traversal
+  frame_m: 4.0               # metres between rendered frames
+  width: 640                 # the paper's input resolution
+  height: 480
+  gps_noise_m: 1.5           # slowly drifting GPS error of each traversal
+  traversals:
+    - {name: sun_cloud, condition: sun_cloud}
+    - {name: night, condition: night}
+    - {name: autumn, condition: autumn}
+    - {name: snow, condition: snow}
+
+split:
+  reference: sun_cloud       # traversal whose route the regions are laid along
+  sampling_m: 1.0            # keep one image per metre travelled (the paper)
+  radius_m: 25.0             # a database image within this distance is a correct match (the paper)
+  buffer_m: 30.0             # no training image within this distance of a val/test image
+  shares: {train: 0.7, val: 0.1, test: 0.2}
+  frame_window: 2            # frame-indexed datasets: correct within +-2 frames (the paper's Nordland)
+  frame_gap: 10              # frame-indexed datasets: frames left out between regions
+  pairs:                     # the paper's RobotCar pairs: database vs query
+    - {database: night, query: autumn}
+    - {database: night, query: snow}
+    - {database: sun_cloud, query: snow}
+    - {database: sun_cloud, query: autumn}

@@ -1,0 +1,78 @@
+"""Figures made from saved results, and writing figures and tables to `reports/`.
+
+No backend is chosen here (a notebook keeps its inline figures); every figure function returns its
+matplotlib Figure so the notebook shows it and `save_figure` writes it as PNG and PDF.
+"""
+from __future__ import annotations
+
+from pathlib import Path
+
+import matplotlib.pyplot as plt
+import numpy as np
+import pandas as pd
+
+from .io import atomic_write
+
+REGION_COLOURS = {"train": "tab:red", "val": "tab:blue", "test": "tab:green", "buffer": "0.75"}
+
+
+def route_map(split, title: str = "") -> plt.Figure:
+    """The paper's Figure 4: every traversal's images coloured by region (train red, val blue, test green)."""
+    names = list(split.traversals)
+    cols = min(3, len(names)) if len(names) > 1 else 1
+    rows = int(np.ceil(len(names) / cols))
+    fig, axes = plt.subplots(rows, cols, figsize=(4.2 * cols, 4.0 * rows), squeeze=False)
+    origin = np.concatenate([t.positions for t in split.traversals.values()]).min(axis=0)
+    for ax, name in zip(axes.ravel(), names):
+        t, labels = split.traversals[name], split.regions[name]
+        xy = t.positions - origin
+        for region, colour in REGION_COLOURS.items():
+            m = labels == region
+            if m.any():
+                ax.scatter(xy[m, 0], xy[m, 1], s=3, c=colour, label=f"{region} ({m.sum()})", linewidths=0)
+        ax.set_title(f"{name} ({t.condition})", fontsize=9)
+        ax.set_aspect("equal")
+        ax.set_xlabel("easting (m)")
+        ax.set_ylabel("northing (m)")
+        ax.legend(fontsize=7, markerscale=3, loc="best")
+    for ax in axes.ravel()[len(names):]:
+        ax.axis("off")
+    fig.suptitle(title or "Route split: training (red), validation (blue), test (green)")
+    fig.tight_layout()
+    return fig
+
+
+def image_grid(images: dict[str, list[np.ndarray]], titles: dict[str, list[str]] | None = None) -> plt.Figure:
+    """Rows of images, one row per key (e.g. one traversal per row)."""
+    rows, cols = len(images), max(len(v) for v in images.values())
+    fig, axes = plt.subplots(rows, cols, figsize=(3.2 * cols, 2.5 * rows), squeeze=False)
+    for r, (name, ims) in enumerate(images.items()):
+        for c in range(cols):
+            ax = axes[r, c]
+            ax.axis("off")
+            if c < len(ims):
+                ax.imshow(ims[c])
+                ax.set_title(titles[name][c] if titles else name, fontsize=8)
+    fig.tight_layout()
+    return fig
+
+
+def save_figure(fig: plt.Figure, stem: str | Path) -> list[Path]:
+    """Write `fig` as stem.png and stem.pdf (atomically)."""
+    out = []
+    for ext in ("png", "pdf"):
+        path = Path(f"{stem}.{ext}")
+        with atomic_write(path) as tmp:
+            fig.savefig(tmp, format=ext, dpi=150, bbox_inches="tight")
+        out.append(path)
+    return out
+
+
+def save_table(df: pd.DataFrame, stem: str | Path, caption: str = "") -> list[Path]:
+    """Write `df` as stem.csv and stem.md (with the caption above the Markdown table)."""
+    csv, md = Path(f"{stem}.csv"), Path(f"{stem}.md")
+    with atomic_write(csv) as tmp:
+        df.to_csv(tmp, index=False)
+    with atomic_write(md) as tmp:
+        Path(tmp).write_text((f"{caption}\n\n" if caption else "") + df.to_markdown(index=False) + "\n")
+    return [csv, md]

@@ -1,0 +1,279 @@
+"""Dataset splitting: geographically non-overlapping train / val / test regions and evaluation pairs.
+
+Regions are laid along the route of a reference traversal by distance travelled (shares from params)
+and given to every image of every traversal by its nearest reference point, so all traversals agree.
+Then every validation image within `buffer_m` of a test image, and every training image within
+`buffer_m` of a validation or test image, becomes "buffer" (used by nobody). Datasets known only by
+frame index are split by frame ranges with a gap instead. Evaluation pairs follow the paper: queries
+from the val/test region of the query traversal, database = the whole database traversal.
+"""
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+from sklearn.neighbors import NearestNeighbors
+
+from .data import EvalPair, Traversal
+from .io import atomic_write
+
+REGIONS = ("train", "val", "test")
+EVAL_REGIONS = ("val", "test")
+BUFFER = "buffer"
+
+
+@dataclass(frozen=True, eq=False)
+class Split:
+    """The outcome of the split stage: kept traversals, each image's region, and the evaluation pairs."""
+
+    traversals: dict[str, Traversal]
+    regions: dict[str, np.ndarray]  # traversal name -> region label per image
+    pairs: list[EvalPair]
+
+    def pair(self, database: str, query: str, region: str = "test") -> EvalPair:
+        for p in self.pairs:
+            if p.database.name == database and p.query.name == query and p.region == region:
+                return p
+        raise KeyError(f"no {region} pair with database {database!r} and query {query!r}")
+
+    def in_region(self, name: str, region: str) -> Traversal:
+        """The images of traversal `name` that lie in `region` (e.g. the training images)."""
+        return self.traversals[name].subset(self.regions[name] == region)
+
+
+def subsample(trav: Traversal, sampling_m: float) -> Traversal:
+    """Keep one image per `sampling_m` metres travelled (the paper: one per metre)."""
+    if trav.positions is None:
+        return trav
+    keep, last = [0], trav.positions[0]
+    for i in range(1, len(trav)):
+        if np.linalg.norm(trav.positions[i] - last) >= sampling_m:
+            keep.append(i)
+            last = trav.positions[i]
+    return trav.subset(np.asarray(keep))
+
+
+def _nearest_distance(points: np.ndarray, to: np.ndarray) -> np.ndarray:
+    if len(to) == 0:
+        return np.full(len(points), np.inf)
+    dist, _ = NearestNeighbors(n_neighbors=1).fit(to).kneighbors(points)
+    return dist[:, 0]
+
+
+def _apply_buffer(points: np.ndarray, labels: np.ndarray, buffer_m: float) -> np.ndarray:
+    """Turn val images near test images, and train images near val/test images, into buffer."""
+    labels = labels.copy()
+    if buffer_m <= 0:
+        return labels
+    val = labels == "val"
+    near_test = _nearest_distance(points[val], points[labels == "test"]) < buffer_m
+    labels[np.flatnonzero(val)[near_test]] = BUFFER
+    train = labels == "train"
+    near_eval = _nearest_distance(points[train], points[np.isin(labels, EVAL_REGIONS)]) < buffer_m
+    labels[np.flatnonzero(train)[near_eval]] = BUFFER
+    return labels
+
+
+def _share_edges(shares, total: float) -> np.ndarray:
+    fractions = np.array([shares.train, shares.val, shares.test])
+    return np.concatenate([[0.0], np.cumsum(fractions)]) * total
+
+
+def assign_regions_by_position(traversals: list[Traversal], reference: Traversal, shares, buffer_m: float) -> dict[str, np.ndarray]:
+    """Regions for every image of every traversal, laid along the reference route by distance travelled."""
+    s = reference.distance_travelled()
+    edges = _share_edges(shares, s[-1])
+    ref_labels = np.asarray(REGIONS, dtype=object)[np.clip(np.searchsorted(edges, s, side="right") - 1, 0, 2)]
+    nn = NearestNeighbors(n_neighbors=1).fit(reference.positions)
+    points = np.concatenate([t.positions for t in traversals])
+    nearest = nn.kneighbors(points, return_distance=False)[:, 0]
+    labels = _apply_buffer(points, ref_labels[nearest].astype(object), buffer_m)
+    bounds = np.cumsum([0] + [len(t) for t in traversals])
+    return {t.name: labels[a:b] for t, a, b in zip(traversals, bounds[:-1], bounds[1:])}
+
+
+def assign_regions_by_frame(traversals: list[Traversal], shares, gap: int) -> dict[str, np.ndarray]:
+    """Regions by frame ranges with `gap` frames left out (as buffer) before each new region."""
+    frames = np.concatenate([t.frames for t in traversals])
+    lo, hi = int(frames.min()), int(frames.max()) + 1
+    edges = lo + _share_edges(shares, hi - lo)
+    out = {}
+    for t in traversals:
+        idx = np.clip(np.searchsorted(edges, t.frames, side="right") - 1, 0, 2)
+        labels = np.asarray(REGIONS, dtype=object)[idx]
+        start_of_region = edges[idx]
+        labels[(idx > 0) & (t.frames < start_of_region + gap)] = BUFFER
+        out[t.name] = labels
+    return out
+
+
+def pair_label(database: Traversal, query: Traversal) -> str:
+    """The paper's naming, e.g. 'dbNight vs. qSnow'."""
+    def camel(s: str) -> str:
+        return "".join(w.capitalize() for w in s.replace("/", " ").replace("_", " ").replace("-", " ").split())
+
+    return f"db{camel(database.condition)} vs. q{camel(query.condition)}"
+
+
+def make_pairs(traversals: dict[str, Traversal], regions: dict[str, np.ndarray], pairs, radius_m: float, frame_window: int) -> list[EvalPair]:
+    """For each configured (database, query): a val and a test pair, queries from that region."""
+    out = []
+    for p in pairs:
+        db, q = traversals[p.database], traversals[p.query]
+        for region in EVAL_REGIONS:
+            queries = q.subset(regions[q.name] == region)
+            name = f"{db.name}__{q.name}"
+            meta = {"label": pair_label(db, q)}
+            if len(queries) == 0:
+                raise ValueError(f"pair {name}: the query traversal has no images in the {region} region")
+            if db.positions is not None and q.positions is not None:
+                out.append(EvalPair.from_radius(name, db, queries, radius_m, region=region, meta=meta))
+            else:
+                out.append(EvalPair.from_frame_window(name, db, queries, frame_window, region=region, meta=meta))
+    return out
+
+
+def split_dataset(traversals: list[Traversal], sp) -> Split:
+    """Run the whole split from `split` params: subsample, assign regions, build the pairs."""
+    kept = [subsample(t, sp.sampling_m) for t in traversals]
+    by_name = {t.name: t for t in kept}
+    if all(t.positions is not None for t in kept):
+        reference = by_name[sp.reference] if sp.reference else kept[0]
+        regions = assign_regions_by_position(kept, reference, sp.shares, sp.buffer_m)
+    elif all(t.frames is not None for t in kept):
+        regions = assign_regions_by_frame(kept, sp.shares, sp.frame_gap)
+    else:
+        raise ValueError("every traversal needs positions, or every traversal frame indices, to be split")
+    pairs = make_pairs(by_name, regions, sp.pairs, sp.radius_m, sp.frame_window)
+    return Split(traversals=by_name, regions=regions, pairs=pairs)
+
+
+# ---------------------------------------------------------------- summaries
+
+def min_distance_between(split: Split, a: str | tuple[str, ...], b: str | tuple[str, ...]) -> float:
+    """Smallest distance in metres between any image in region(s) `a` and any in region(s) `b`, all traversals."""
+    a, b = np.atleast_1d(a), np.atleast_1d(b)
+    pa = np.concatenate([t.positions[np.isin(split.regions[n], a)] for n, t in split.traversals.items()])
+    pb = np.concatenate([t.positions[np.isin(split.regions[n], b)] for n, t in split.traversals.items()])
+    return float(_nearest_distance(pa, pb).min()) if len(pa) and len(pb) else float("inf")
+
+
+def region_counts(split: Split) -> pd.DataFrame:
+    """Images per traversal and region, with each region's share of the traversal."""
+    rows = []
+    for name, labels in split.regions.items():
+        row = {"traversal": name, "condition": split.traversals[name].condition, "images": len(labels)}
+        for r in (*REGIONS, BUFFER):
+            row[r] = int((labels == r).sum())
+        rows.append(row)
+    df = pd.DataFrame(rows).set_index("traversal")
+    for r in (*REGIONS, BUFFER):
+        df[f"{r}_share"] = (df[r] / df["images"]).round(3)
+    return df
+
+
+def table1(split: Split, environment: str) -> pd.DataFrame:
+    """The paper's Table 1: per evaluation pair, environment, reference and query counts and conditions."""
+    rows = []
+    for p in split.pairs:
+        rows.append(
+            {
+                "Dataset": p.meta.get("label", p.name),
+                "Queries from": p.region,
+                "Environment": environment,
+                "Reference": f"{len(p.database)} ({p.database.condition})",
+                "Query": f"{p.n_queries} ({p.query.condition})",
+                "Correct if": p.criterion,
+                "Queries dropped (no positive)": p.dropped,
+            }
+        )
+    return pd.DataFrame(rows)
+
+
+# ---------------------------------------------------------------- persistence
+
+SPLIT_CSV = "split.csv"
+PAIRS_JSON = "pairs.json"
+
+
+def save(split: Split, folder: str | Path) -> None:
+    """Write split.csv (every kept image with its region) and pairs.json (pair definitions), atomically."""
+    folder = Path(folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    frames = []
+    for name, t in split.traversals.items():
+        n = len(t)
+        frames.append(
+            pd.DataFrame(
+                {
+                    "traversal": name,
+                    "condition": t.condition,
+                    "image": t.images,
+                    "image_format": t.image_format,
+                    "timestamp": t.timestamps if t.timestamps is not None else pd.array([pd.NA] * n, dtype="Int64"),
+                    "easting": t.positions[:, 0] if t.positions is not None else np.nan,
+                    "northing": t.positions[:, 1] if t.positions is not None else np.nan,
+                    "frame": t.frames if t.frames is not None else pd.array([pd.NA] * n, dtype="Int64"),
+                    "region": split.regions[name],
+                }
+            )
+        )
+    with atomic_write(folder / SPLIT_CSV) as tmp:
+        pd.concat(frames, ignore_index=True).to_csv(tmp, index=False, float_format="%.3f")
+    row_of = {name: {img: i for i, img in enumerate(t.images)} for name, t in split.traversals.items()}
+    pairs = [
+        {
+            "name": p.name,
+            "label": p.meta.get("label", p.name),
+            "region": p.region,
+            "database": p.database.name,
+            "query": p.query.name,
+            "criterion": p.criterion,
+            "dropped": p.dropped,
+            "query_rows": [row_of[p.query.name][img] for img in p.query.images],
+            "positives": [pos.tolist() for pos in p.positives],
+        }
+        for p in split.pairs
+    ]
+    with atomic_write(folder / PAIRS_JSON) as tmp:
+        Path(tmp).write_text(json.dumps(pairs, indent=1))
+
+
+def load(folder: str | Path) -> Split:
+    """Read back what `save` wrote."""
+    folder = Path(folder)
+    table = pd.read_csv(folder / SPLIT_CSV, dtype={"traversal": str, "image": str})
+    traversals, regions = {}, {}
+    for name, rows in table.groupby("traversal", sort=False):
+        has_pos = rows["easting"].notna().all()
+        has_frames = rows["frame"].notna().all()
+        traversals[name] = Traversal(
+            name=name,
+            condition=str(rows["condition"].iloc[0]),
+            images=tuple(rows["image"]),
+            positions=rows[["easting", "northing"]].to_numpy(float) if has_pos else None,
+            timestamps=rows["timestamp"].to_numpy(np.int64) if rows["timestamp"].notna().all() else None,
+            frames=rows["frame"].to_numpy(np.int64) if has_frames else None,
+            image_format=str(rows["image_format"].iloc[0]),
+        )
+        regions[name] = rows["region"].to_numpy(object)
+    pairs = []
+    for d in json.loads((folder / PAIRS_JSON).read_text()):
+        q = traversals[d["query"]].subset(np.asarray(d["query_rows"], dtype=np.int64))
+        pairs.append(
+            EvalPair(
+                name=d["name"],
+                database=traversals[d["database"]],
+                query=q,
+                positives=tuple(np.asarray(p, dtype=np.int64) for p in d["positives"]),
+                region=d["region"],
+                dropped=d["dropped"],
+                criterion=d["criterion"],
+                meta={"label": d["label"]},
+            )
+        )
+    return Split(traversals=traversals, regions=regions, pairs=pairs)
+
