@@ -71,7 +71,7 @@ class DemoParams(_Section):
 
     @model_validator(mode="after")
     def _route_fits(self):
-        edges = 2 * self.blocks * (self.blocks - 1)
+        edges = 2 * (self.blocks - 1) * (self.blocks - 2)  # streets between interior intersections
         if self.route_m > 0.6 * edges * self.block_m:
             raise ValueError(
                 f"route_m={self.route_m} does not fit a {self.blocks}x{self.blocks} town of "

@@ -82,11 +82,30 @@ def _share_edges(shares, total: float) -> np.ndarray:
     return np.concatenate([[0.0], np.cumsum(fractions)]) * total
 
 
+def _route_labels(reference: Traversal, shares, revisit_m: float) -> np.ndarray:
+    """Label the reference route by *new* distance travelled: a stretch that drives again past an earlier
+    place (within `revisit_m`, not just the previous metres) adds no length and takes that place's label,
+    so a route that crosses or repeats itself does not put one street into two regions."""
+    s = reference.distance_travelled()
+    step = np.diff(s, prepend=0.0)
+    nbrs = NearestNeighbors(radius=max(revisit_m, 1e-6)).fit(reference.positions).radius_neighbors(
+        reference.positions, return_distance=False)
+    earlier = np.full(len(s), -1)
+    for i, js in enumerate(nbrs):
+        back = js[(js < i) & (s[i] - s[js] > 3 * revisit_m)]
+        if len(back):
+            earlier[i] = back.min()
+    novel = np.cumsum(np.where(earlier < 0, step, 0.0))
+    edges = _share_edges(shares, novel[-1])
+    labels = np.asarray(REGIONS, dtype=object)[np.clip(np.searchsorted(edges, novel, side="right") - 1, 0, 2)]
+    for i in np.flatnonzero(earlier >= 0):
+        labels[i] = labels[earlier[i]]
+    return labels
+
+
 def assign_regions_by_position(traversals: list[Traversal], reference: Traversal, shares, buffer_m: float) -> dict[str, np.ndarray]:
     """Regions for every image of every traversal, laid along the reference route by distance travelled."""
-    s = reference.distance_travelled()
-    edges = _share_edges(shares, s[-1])
-    ref_labels = np.asarray(REGIONS, dtype=object)[np.clip(np.searchsorted(edges, s, side="right") - 1, 0, 2)]
+    ref_labels = _route_labels(reference, shares, max(buffer_m, 1.0))
     nn = NearestNeighbors(n_neighbors=1).fit(reference.positions)
     points = np.concatenate([t.positions for t in traversals])
     nearest = nn.kneighbors(points, return_distance=False)[:, 0]
@@ -124,11 +143,15 @@ def make_pairs(traversals: dict[str, Traversal], regions: dict[str, np.ndarray],
     for p in pairs:
         db, q = traversals[p.database], traversals[p.query]
         for region in EVAL_REGIONS:
-            queries = q.subset(regions[q.name] == region)
             name = f"{db.name}__{q.name}"
+            in_region = regions[q.name] == region
+            if not in_region.any():
+                raise ValueError(
+                    f"pair {name}: traversal {q.name!r} has no images left in the {region} region; "
+                    f"lower split.buffer_m or raise split.shares.{region}"
+                )
+            queries = q.subset(in_region)
             meta = {"label": pair_label(db, q)}
-            if len(queries) == 0:
-                raise ValueError(f"pair {name}: the query traversal has no images in the {region} region")
             if db.positions is not None and q.positions is not None:
                 out.append(EvalPair.from_radius(name, db, queries, radius_m, region=region, meta=meta))
             else:

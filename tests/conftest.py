@@ -1,0 +1,50 @@
+"""Shared fixtures: the repository root, the real data beside it, and a RobotCar-layout writer."""
+from __future__ import annotations
+
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+
+from caevpr.images import mosaic_gbrg
+from caevpr.robotcar import IMAGE_DIR, INS_FILE, write_ins
+
+ROOT = Path(__file__).resolve().parents[1]
+SHARED_DATA = ROOT.parent / "shared" / "data"
+
+
+def shared(path: str) -> Path:
+    """A path under ../shared/data, or skip the test with the reason when it is absent."""
+    p = SHARED_DATA / path
+    if not p.exists():
+        pytest.skip(f"real data not found at {p} (tests read ../shared/data beside the repository in place)")
+    return p
+
+
+def smooth_rgb(rng: np.random.Generator, h: int = 48, w: int = 64) -> np.ndarray:
+    """A smooth random RGB image (demosaicing is accurate on smooth content)."""
+    small = rng.integers(0, 256, (h // 8, w // 8, 3)).astype(np.uint8)
+    return cv2.resize(small, (w, h), interpolation=cv2.INTER_CUBIC)
+
+
+def write_sdk_run(root: Path, name: str, n: int = 5, seed: int = 0, gps_margin_us: int = 1_000_000,
+                  t0: int = 1_418_131_262_000_000, step_us: int = 250_000):
+    """Write a tiny run in the exact RobotCar SDK layout: Bayer GBRG PNGs named by timestamp + gps/ins.csv.
+
+    Returns (timestamps, rgb images, ins timestamps, easting, northing). The vehicle drives east at 4 m/s.
+    """
+    rng = np.random.default_rng(seed)
+    run = root / name
+    (run / IMAGE_DIR).mkdir(parents=True)
+    ts = t0 + step_us * np.arange(n, dtype=np.int64)
+    images = []
+    for t in ts:
+        rgb = smooth_rgb(rng)
+        cv2.imwrite(str(run / IMAGE_DIR / f"{t}.png"), mosaic_gbrg(rgb))
+        images.append(rgb)
+    ins_t = np.arange(ts[0] - gps_margin_us, ts[-1] + gps_margin_us + 1, 100_000, dtype=np.int64)
+    east = 620_000.0 + 4.0 * (ins_t - t0) * 1e-6
+    north = np.full(len(ins_t), 5_735_000.0)
+    write_ins(run / INS_FILE, ins_t, east, north)
+    return ts, images, ins_t, east, north

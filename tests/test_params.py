@@ -1,0 +1,72 @@
+"""params.yaml validation: bad values stop with a message naming the key, the value and what is allowed."""
+import copy
+
+import pytest
+import yaml
+
+from caevpr import params
+from conftest import ROOT
+
+
+@pytest.fixture
+def raw():
+    return yaml.safe_load((ROOT / "params.yaml").read_text())
+
+
+def test_repository_params_are_valid():
+    p = params.load(ROOT / "params.yaml")
+    assert p.split.radius_m == 25.0
+    assert p.split.buffer_m >= p.split.radius_m  # the default buffer is no smaller than the positive radius
+
+
+def _error(raw) -> str:
+    with pytest.raises(params.ParamsError) as err:
+        params.parse(raw, "params.yaml")
+    return str(err.value)
+
+
+def test_typo_in_a_key_names_the_key(raw):
+    raw["split"]["radius_mm"] = raw["split"].pop("radius_m")
+    msg = _error(raw)
+    assert "split.radius_mm" in msg and "unknown key" in msg
+    assert "split.radius_m: required key is missing" in msg
+
+
+def test_wrong_type_names_key_and_value(raw):
+    raw["demo"]["seed"] = "seven"
+    msg = _error(raw)
+    assert "demo.seed" in msg and "'seven'" in msg and "integer" in msg
+
+
+def test_out_of_range_names_the_limit(raw):
+    raw["split"]["radius_m"] = -5.0
+    msg = _error(raw)
+    assert "split.radius_m = -5.0" in msg and "greater than 0" in msg
+
+
+def test_shares_must_sum_to_one(raw):
+    raw["split"]["shares"]["train"] = 0.9
+    assert "must be 1" in _error(raw)
+
+
+def test_pair_must_name_a_known_traversal(raw):
+    raw["split"]["pairs"][0]["query"] = "dusk"
+    msg = _error(raw)
+    assert "split.pairs[0].query='dusk'" in msg and "data.traversals" in msg
+
+
+def test_unknown_dataset_kind_lists_the_allowed(raw):
+    raw["data"]["kind"] = "kitti"
+    msg = _error(raw)
+    assert "data.kind" in msg and "robotcar_sdk" in msg
+
+
+def test_demo_route_must_fit_the_town(raw):
+    raw = copy.deepcopy(raw)
+    raw["demo"]["route_m"] = 1e6
+    assert "does not fit" in _error(raw)
+
+
+def test_missing_file(tmp_path):
+    with pytest.raises(params.ParamsError, match="not found"):
+        params.load(tmp_path / "params.yaml")

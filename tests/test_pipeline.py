@@ -1,0 +1,56 @@
+"""`dvc repro` end to end on a tiny demo town, in a temporary copy of the repository."""
+import os
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+import yaml
+
+from conftest import ROOT
+
+pytestmark = pytest.mark.pipeline
+
+
+def _dvc(cwd, *args):
+    env = dict(os.environ, PATH=f"{Path(sys.executable).parent}{os.pathsep}{os.environ['PATH']}")
+    out = subprocess.run([sys.executable, "-m", "dvc", *args], cwd=cwd, env=env, capture_output=True, text=True)
+    assert out.returncode == 0, f"dvc {' '.join(args)} failed:\n{out.stdout}\n{out.stderr}"
+    return out.stdout + out.stderr
+
+
+@pytest.fixture(scope="module")
+def repo(tmp_path_factory):
+    dst = tmp_path_factory.mktemp("repo")
+    files = subprocess.run(["git", "ls-files", "-co", "--exclude-standard"], cwd=ROOT, capture_output=True, text=True, check=True).stdout.split()
+    for f in files:
+        if f.startswith("reports/") or f == "dvc.lock" or not (ROOT / f).is_file():
+            continue
+        (dst / f).parent.mkdir(parents=True, exist_ok=True)
+        shutil.copy2(ROOT / f, dst / f)
+    subprocess.run(["git", "init", "-q"], cwd=dst, check=True)
+    p = yaml.safe_load((dst / "params.yaml").read_text())
+    p["demo"].update(blocks=5, block_m=60.0, route_m=600.0, frame_m=10.0, width=96, height=72)
+    (dst / "params.yaml").write_text(yaml.safe_dump(p, sort_keys=False))
+    return dst
+
+
+def test_repro_runs_demo_and_split_then_is_a_no_op(repo):
+    log = _dvc(repo, "repro")
+    assert "Running stage 'demo'" in log and "Running stage 'split'" in log
+    for f in ("reports/00_demo.ipynb", "reports/00_demo.html", "reports/01_split.html",
+              "reports/figures/fig4_route_split.png", "reports/figures/fig4_route_split.pdf",
+              "reports/tables/table1_datasets.md", "data/split/split.csv", "data/split/pairs.json"):
+        assert (repo / f).is_file(), f
+    assert "dbNight vs. qSnow" in (repo / "reports/tables/table1_datasets.md").read_text()
+    again = _dvc(repo, "repro")
+    assert "Running stage" not in again and "up to date" in again
+
+
+def test_changing_a_split_parameter_reruns_only_the_split(repo):
+    p = yaml.safe_load((repo / "params.yaml").read_text())
+    p["split"]["buffer_m"] = 27.0
+    (repo / "params.yaml").write_text(yaml.safe_dump(p, sort_keys=False))
+    log = _dvc(repo, "repro")
+    assert "Running stage 'split'" in log and "Running stage 'demo'" not in log
