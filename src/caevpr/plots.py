@@ -63,7 +63,9 @@ def save_figure(fig: plt.Figure, stem: str | Path) -> list[Path]:
     for ext in ("png", "pdf"):
         path = Path(f"{stem}.{ext}")
         with atomic_write(path) as tmp:
-            fig.savefig(tmp, format=ext, dpi=150, bbox_inches="tight")
+            # no creation date in the PDF, so the same figure gives the same bytes
+            meta = {"CreationDate": None} if ext == "pdf" else {}
+            fig.savefig(tmp, format=ext, dpi=150, bbox_inches="tight", metadata=meta)
         out.append(path)
     return out
 
