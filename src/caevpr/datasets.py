@@ -23,10 +23,7 @@ class Dataset:
     """The traversals of a dataset, and the images that were skipped as unreadable."""
 
     traversals: list[Traversal]
-    skipped: dict[str, list[str]] = field(default_factory=dict)  # image path -> reason
-
-    def by_name(self) -> dict[str, Traversal]:
-        return {t.name: t for t in self.traversals}
+    skipped: dict[str, str] = field(default_factory=dict)  # image path -> reason
 
 
 def _drop_unreadable(trav: Traversal, skip: bool, skipped: dict) -> Traversal:

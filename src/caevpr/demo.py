@@ -369,7 +369,7 @@ class Renderer:
         wd, H, W = self.world, self.h, self.w
         rng = np.random.default_rng([drive.seed, k])
         o, th = drive.positions[k], drive.headings[k]
-        self._near_lamps_cache = self._near_lamps(o)
+        lamps = self._near_lamps(o)  # the street lamps that can light this frame
         fwd = np.array([np.cos(th), np.sin(th)])
         right = np.array([np.sin(th), -np.cos(th)])
         dirs = fwd[None, :] + self.xc[:, None] * right[None, :]
@@ -388,7 +388,7 @@ class Renderer:
         cols = np.broadcast_to(np.arange(W)[None, :], (H, W))[ground]
         gx = o[0] + gt * dirs[cols, 0]
         gy = o[1] + gt * dirs[cols, 1]
-        img[ground] = self._ground_colour(gx, gy, gt, look, rng)
+        img[ground] = self._ground_colour(gx, gy, gt, look, lamps)
         depth[ground] = (gt * self.kc[cols]).astype(np.float32)
 
         # ---- facades
@@ -398,7 +398,7 @@ class Renderer:
         wall = ~ground & (seg[None, :] >= 0) & (z >= 0) & (z < hgt[None, :])
         wcol = np.broadcast_to(np.arange(W)[None, :], (H, W))[wall]
         img[wall] = self._facade_colour(segc[wall], np.broadcast_to(along[None, :], (H, W))[wall], z[wall],
-                                         t_wall[wcol], o + t_wall[wcol, None] * dirs[wcol], look)
+                                         t_wall[wcol], o + t_wall[wcol, None] * dirs[wcol], look, lamps)
         depth[wall] = (t_wall[wcol] * self.kc[wcol]).astype(np.float32)
 
         # ---- sky
@@ -407,7 +407,7 @@ class Renderer:
             (th - np.arctan(self.xc))[None, :], (H, W))[sky], look, drive.seed)
 
         # ---- objects, far to near
-        self._draw_objects(img, depth, drive, k, o, fwd, right, look, rng)
+        self._draw_objects(img, depth, drive, k, o, fwd, right, look, lamps)
 
         # ---- atmosphere, exposure, sensor
         finite = np.isfinite(depth)
@@ -436,7 +436,7 @@ class Renderer:
         lamps = self.world.lamps
         return lamps[np.linalg.norm(lamps - o, axis=1) < radius]
 
-    def _ground_colour(self, gx, gy, dist, look: Look, rng) -> np.ndarray:
+    def _ground_colour(self, gx, gy, dist, look: Look, lamps) -> np.ndarray:
         wd = self.world
         B, hw, rh = wd.block_m, wd.street_m / 2, wd.road_half
         lx = np.abs(((gx + B / 2) % B) - B / 2)  # distance to the nearest north-south street centre
@@ -478,10 +478,10 @@ class Renderer:
             col[leaves] = (0.65, 0.32, 0.08)
         light = np.full(gx.shape, look.ambient, np.float32) + look.sun * 0.25
         if look.night:
-            light += self._lamp_light(gx, gy, self._near_lamps_cache)
+            light += self._lamp_light(gx, gy, lamps)
         return col * light[:, None]
 
-    def _facade_colour(self, seg, u, z, dist, hit, look: Look) -> np.ndarray:
+    def _facade_colour(self, seg, u, z, dist, hit, look: Look, lamps) -> np.ndarray:
         wd = self.world
         base = wd.seg_colour[seg].astype(np.float32)
         fh, pitch, style = wd.seg_floor[seg], wd.seg_pitch[seg], wd.seg_style[seg]
@@ -503,7 +503,7 @@ class Renderer:
         n = wd.seg_normal[seg]
         shade = look.ambient + look.sun * np.clip(n @ self.sun, 0, 1) + 0.1 * look.sun
         if look.night:
-            shade = shade + 0.4 * self._lamp_light(hit[:, 0], hit[:, 1], self._near_lamps_cache) * np.exp(-z / 6.0)
+            shade = shade + 0.4 * self._lamp_light(hit[:, 0], hit[:, 1], lamps) * np.exp(-z / 6.0)
         col *= shade[:, None].astype(np.float32)
         if look.night:
             lit = glass & (_hash(seg, column, floor, 99) < np.where(shop, 0.35, 0.15))
@@ -527,7 +527,7 @@ class Renderer:
             col[stars] = 0.6
         return col
 
-    def _draw_objects(self, img, depth, drive: Drive, k, o, fwd, right, look: Look, rng):
+    def _draw_objects(self, img, depth, drive: Drive, k, o, fwd, right, look: Look, lamps):
         wd = self.world
         cx, cy, f = self.w / 2, self.h / 2, self.f
         objs = []  # (depth, x, y, kind, width, height, colour, tone)
@@ -575,20 +575,18 @@ class Renderer:
             if look.night:
                 light += float(self._lamp_light(np.array([o[0] + fwd[0] * zc + right[0] * xc]),
                                                 np.array([o[1] + fwd[1] * zc + right[1] * xc]),
-                                                self._near_lamps_cache)[0]) * 0.5
+                                                lamps)[0]) * 0.5
+            m1, m2 = part1 & closer, part2 & closer
             if kind == "tree":
-                m1, m2 = part1 & closer, part2 & closer
                 patch[m1] = np.array((0.30, 0.22, 0.16)) * light
                 n = _value_noise(a[m2] * 12 + tone * 77, b[m2] * 12, 5)
                 pick = np.minimum((n * 3).astype(int), 2)
                 leaf = foliage[pick] * (0.75 + 0.5 * n[:, None])
                 patch[m2] = leaf * light
             elif kind == "lamp":
-                m1, m2 = part1 & closer, part2 & closer
                 patch[m1] = np.array((0.22, 0.23, 0.25)) * light
                 patch[m2] = (1.0, 0.92, 0.7) if look.night else np.array((0.3, 0.3, 0.32)) * light
             else:
-                m1, m2 = part1 & closer, part2 & closer
                 body = np.asarray(colour, np.float32) * light
                 if look.snow and tone == 0:  # parked cars carry snow on top
                     body = body * 0.5 + 0.45

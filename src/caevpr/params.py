@@ -136,9 +136,6 @@ class Params(_Section):
                 raise ValueError(f"split.pairs[{i}] uses {p.database!r} as both database and query")
         return self
 
-    def traversal(self, name: str) -> TraversalParams:
-        return next(t for t in self.data.traversals if t.name == name)
-
 
 def _format(err: ValidationError, source: str) -> str:
     lines = [f"{source}: {err.error_count()} problem(s):"]

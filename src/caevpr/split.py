@@ -184,6 +184,19 @@ def min_distance_between(split: Split, a: str | tuple[str, ...], b: str | tuple[
     return float(_nearest_distance(pa, pb).min()) if len(pa) and len(pb) else float("inf")
 
 
+def separation(split: Split, buffer_m: float) -> pd.Series:
+    """Smallest train-to-val/test and val-to-test distances (metres) beside the buffer they must respect.
+
+    Empty for frame-indexed datasets, whose regions are separated by frame gaps instead."""
+    if any(t.positions is None for t in split.traversals.values()):
+        return pd.Series(dtype=float)
+    return pd.Series({
+        "train to val/test (m)": min_distance_between(split, "train", ("val", "test")),
+        "val to test (m)": min_distance_between(split, "val", "test"),
+        "buffer_m": buffer_m,
+    })
+
+
 def region_counts(split: Split) -> pd.DataFrame:
     """Images per traversal and region, with each region's share of the traversal."""
     rows = []
