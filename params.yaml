@@ -42,3 +42,26 @@ split:
     - {database: night, query: snow}
     - {database: sun_cloud, query: snow}
     - {database: sun_cloud, query: autumn}
+
+features:                    # backbone maps of every image the split uses, cached once (float16)
+  height: 480                # input resolution (the paper: 480x640)
+  width: 640
+  batch_size: 16
+  workers: 2                 # processes decoding images while the model runs
+  fast: true                 # channels_last + bf16 autocast where the CPU/GPU has bf16 (false: fp32)
+  device: auto               # cuda when visible, else cpu
+  backbones:                 # name: vgg16 | alexnet | alexnet_matconvnet | efficientnet_lite0/1/2
+    - {name: efficientnet_lite0, weights: imagenet}   # real ImageNet weights from PyPI: the offline default
+
+train:                       # one CAE per combination of the lists below (a DVC matrix stage each)
+  backbones: [efficientnet_lite0]  # each must be in features.backbones
+  d1: [128]                  # channels of the three encoder blocks (the paper: 128, 128)
+  d2: [128]
+  d3: [32, 128]              # descriptor = d3 x 4 x 8: 1024-d and the paper's 4096-d
+  variants: [c1]             # c1 = the paper's; c2 = Table 2's 3x3 stride-1 encoder
+  epochs: 40
+  batch_size: 128            # the paper
+  lr: 0.001                  # Adam (the paper)
+  seed: 43                   # the authors' code
+  eval_every: 5              # validation Recall@1/5 every 5 epochs (the authors' code)
+  fast: true                 # bf16 autocast for the CAE (false: fp32)

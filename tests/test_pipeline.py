@@ -1,4 +1,5 @@
 """`dvc repro` end to end on a tiny demo town, in a temporary copy of the repository."""
+import json
 import os
 import shutil
 import subprocess
@@ -32,25 +33,45 @@ def repo(tmp_path_factory):
     subprocess.run(["git", "init", "-q"], cwd=dst, check=True)
     p = yaml.safe_load((dst / "params.yaml").read_text())
     p["demo"].update(blocks=5, block_m=60.0, route_m=600.0, frame_m=10.0, width=96, height=72)
+    p["features"].update(height=72, width=96, batch_size=8)
     (dst / "params.yaml").write_text(yaml.safe_dump(p, sort_keys=False))
     return dst
 
 
-def test_repro_runs_demo_and_split_then_is_a_no_op(repo):
+STAGES = ("demo", "split", "features")
+STORE = "data/features/efficientnet_lite0-72x96"
+
+
+def test_repro_runs_every_stage_then_is_a_no_op(repo):
     log = _dvc(repo, "repro")
-    assert "Running stage 'demo'" in log and "Running stage 'split'" in log
+    for stage in STAGES:
+        assert f"Running stage '{stage}'" in log
     for f in ("reports/00_demo.ipynb", "reports/00_demo.html", "reports/01_split.html",
               "reports/figures/fig4_route_split.png", "reports/figures/fig4_route_split.pdf",
-              "reports/tables/table1_datasets.md", "data/split/split.csv", "data/split/pairs.json"):
+              "reports/tables/table1_datasets.md", "data/split/split.csv", "data/split/pairs.json",
+              "reports/02_features.html", f"{STORE}/night/maps.npy", f"{STORE}/night/index.json"):
         assert (repo / f).is_file(), f
     assert "dbNight vs. qSnow" in (repo / "reports/tables/table1_datasets.md").read_text()
+    assert json.loads((repo / STORE / "snow/index.json").read_text())["shape"][1:] == [112, 5, 6]
     again = _dvc(repo, "repro")
     assert "Running stage" not in again and "up to date" in again
 
 
-def test_changing_a_split_parameter_reruns_only_the_split(repo):
+def test_changing_a_split_parameter_reruns_the_split_and_what_follows_it(repo):
     p = yaml.safe_load((repo / "params.yaml").read_text())
     p["split"]["buffer_m"] = 27.0
     (repo / "params.yaml").write_text(yaml.safe_dump(p, sort_keys=False))
     log = _dvc(repo, "repro")
-    assert "Running stage 'split'" in log and "Running stage 'demo'" not in log
+    assert "Running stage 'split'" in log and "Running stage 'features'" in log
+    assert "Running stage 'demo'" not in log
+
+
+def test_adding_a_backbone_computes_only_its_stores(repo):
+    p = yaml.safe_load((repo / "params.yaml").read_text())
+    p["features"]["backbones"].append({"name": "alexnet", "weights": "random"})
+    (repo / "params.yaml").write_text(yaml.safe_dump(p, sort_keys=False))
+    log = _dvc(repo, "repro")
+    assert "Running stage 'features'" in log and "Running stage 'split'" not in log
+    assert (repo / "data/features/alexnet-72x96/night/maps.npy").is_file()
+    for trav in ("sun_cloud", "night", "autumn", "snow"):
+        assert f"reusing complete store {STORE}/{trav}" in log  # not recomputed

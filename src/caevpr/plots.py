@@ -78,3 +78,27 @@ def save_table(df: pd.DataFrame, stem: str | Path, caption: str = "") -> list[Pa
     with atomic_write(md) as tmp:
         Path(tmp).write_text((f"{caption}\n\n" if caption else "") + df.to_markdown(index=False) + "\n")
     return [csv, md]
+
+
+def training_curves(history: pd.DataFrame, title: str, raw_r1: float | None = None) -> plt.Figure:
+    """Loss (training, validation reconstruction) and validation Recall@1/5 against epoch; epoch 0 is the
+    untrained CAE, the dashed line the raw backbone map's Recall@1 on the same validation pairs."""
+    fig, (ax_loss, ax_rec) = plt.subplots(1, 2, figsize=(10, 3.6))
+    ax_loss.plot(history["epoch"], history["train_loss"], label="training loss", marker=".")
+    ax_loss.plot(history["epoch"], history["val_loss"], label="validation reconstruction loss", marker=".")
+    ax_loss.set_xlabel("epoch")
+    ax_loss.set_ylabel("MSE to the layer-normalised map")
+    ax_loss.set_yscale("log")
+    ax_loss.legend(fontsize=8)
+    rec = history.dropna(subset=["val_r1"])
+    ax_rec.plot(rec["epoch"], rec["val_r1"], marker="o", label="CAE Recall@1")
+    ax_rec.plot(rec["epoch"], rec["val_r5"], marker="o", label="CAE Recall@5")
+    if raw_r1 is not None:
+        ax_rec.axhline(raw_r1, ls="--", c="0.4", label="raw backbone map Recall@1")
+    ax_rec.set_xlabel("epoch (0 = untrained)")
+    ax_rec.set_ylabel("validation recall")
+    ax_rec.set_ylim(0, 1)
+    ax_rec.legend(fontsize=8)
+    fig.suptitle(title, fontsize=10)
+    fig.tight_layout()
+    return fig

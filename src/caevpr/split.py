@@ -43,6 +43,21 @@ class Split:
         """The images of traversal `name` that lie in `region` (e.g. the training images)."""
         return self.traversals[name].subset(self.regions[name] == region)
 
+    def used(self) -> dict[str, Traversal]:
+        """Per traversal, the images a later stage reads: training images, whole database traversals and
+        the queries of every pair (buffer images of traversals that are only queried are left out)."""
+        out = {}
+        for name, trav in self.traversals.items():
+            keep = self.regions[name] == "train"
+            for p in self.pairs:
+                if p.database.name == name:
+                    keep[:] = True
+                elif p.query.name == name:
+                    keep |= np.isin(np.asarray(trav.images), p.query.images)
+            if keep.any():
+                out[name] = trav.subset(keep)
+        return out
+
 
 def subsample(trav: Traversal, sampling_m: float) -> Traversal:
     """Keep one image per `sampling_m` metres travelled (the paper: one per metre)."""

@@ -1,0 +1,95 @@
+"""Feature-extraction speed: images/s per backbone, fp32 against the fast path (channels_last + bf16 autocast).
+
+Both paths of one backbone run in the same process on the same images (real photos shipped by
+scikit-image, resized to the input resolution), after a warm-up batch; each backbone gets its own process
+so that its peak RSS is its own. Speed does not depend on the weights, so backbones without offline
+ImageNet weights run with random ones. Usage: python bench/features.py [--images 16] [--batch 8]
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import platform
+import resource
+import subprocess
+import sys
+import time
+
+BACKBONES = ["vgg16", "alexnet", "alexnet_matconvnet", "efficientnet_lite0"]
+
+
+def photos(n: int, height: int, width: int):
+    import cv2
+    import numpy as np
+    import torch
+    from skimage import data
+
+    pics = [data.chelsea(), data.astronaut(), data.coffee(), data.rocket(), data.hubble_deep_field(), data.immunohistochemistry()]
+    out = [cv2.resize(pics[i % len(pics)], (width, height), interpolation=cv2.INTER_AREA) for i in range(n)]
+    return torch.from_numpy(np.stack(out)).permute(0, 3, 1, 2).contiguous()
+
+
+def measure(name: str, n: int, batch: int, height: int, width: int) -> dict:
+    """images/s of both paths for one backbone (run in a child process)."""
+    import torch
+
+    from caevpr import backbones, features
+
+    weights = backbones.IMAGENET if name.startswith("efficientnet") else backbones.RANDOM
+    bb = backbones.load_backbone(name, weights)
+    x = photos(n, height, width)
+    cpu = torch.device("cpu")
+    row = {"backbone": name, "weights": bb.weights.split(":")[0]}
+    for label, prec in (("fp32", "fp32"), ("fast", features.precision(True, cpu))):
+        if prec == "bf16-autocast":
+            bb.trunk.to(memory_format=torch.channels_last)
+        features.compute_maps(bb, x[:batch], cpu, prec)  # warm-up
+        started = time.perf_counter()
+        for i in range(0, n, batch):
+            features.compute_maps(bb, x[i:i + batch], cpu, prec)
+        row[f"{label} img/s"] = n / (time.perf_counter() - started)
+        row[f"{label} precision"] = prec
+    row["ratio"] = row["fast img/s"] / row["fp32 img/s"]
+    row["peak RSS GB"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 2**20
+    return row
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--images", type=int, default=16)
+    ap.add_argument("--batch", type=int, default=8)
+    ap.add_argument("--height", type=int, default=480)
+    ap.add_argument("--width", type=int, default=640)
+    ap.add_argument("--backbones", nargs="+", default=BACKBONES)
+    ap.add_argument("--child", help=argparse.SUPPRESS)
+    args = ap.parse_args()
+    if args.child:
+        print(json.dumps(measure(args.child, args.images, args.batch, args.height, args.width)))
+        return 0
+
+    import pandas as pd
+    import torch
+
+    from caevpr.features import bf16_supported
+
+    rows = []
+    for name in args.backbones:
+        cmd = [sys.executable, __file__, "--child", name, "--images", str(args.images), "--batch", str(args.batch),
+               "--height", str(args.height), "--width", str(args.width)]
+        out = subprocess.run(cmd, capture_output=True, text=True, check=True).stdout
+        rows.append(json.loads(out.strip().splitlines()[-1]))
+        print(f"{name}: done", file=sys.stderr)
+    table = pd.DataFrame(rows).round(2)
+    cpu = platform.processor() or platform.machine()
+    try:
+        cpu = next(line.split(":", 1)[1].strip() for line in open("/proc/cpuinfo") if line.startswith("model name"))
+    except (OSError, StopIteration):
+        pass
+    print(f"# feature extraction at {args.height}x{args.width}, {args.images} images, batch {args.batch}")
+    print(f"# {cpu}, {torch.get_num_threads()} threads, torch {torch.__version__}, native bf16: {bf16_supported()}")
+    print(table.to_markdown(index=False))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,352 @@
+"""The feature store: each image's backbone map computed once, kept as float16 on disk, read by later stages.
+
+One store per (backbone, weights, resolution, traversal): `maps.npy`, an (N, C, H, W) float16 array that
+later stages memory-map or read a batch at a time, and `index.json`, which records what the maps are
+(image paths, shape, backbone, weights identity, preprocessing, precision). A store whose index does not
+match what is asked for is stale and is never used. A store is built in a `.partial` folder, a fixed batch
+at a time, with the finished batches recorded, so a killed run resumes where it stopped and gives the same
+bytes; it is renamed into place only when complete.
+"""
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Sequence
+
+import numpy as np
+import torch
+from torch.utils.data import DataLoader, Dataset
+from torchvision.transforms.v2 import functional as TF
+from tqdm import tqdm
+
+from .backbones import Backbone
+from .images import read_image
+from .io import atomic_write
+
+FORMAT_VERSION = 1
+MAPS, INDEX, DONE = "maps.npy", "index.json", "done.npy"
+DTYPE = np.float16
+
+
+class StaleStoreError(RuntimeError):
+    """A store on disk that does not hold what was asked for (other images, weights, resolution, ...)."""
+
+
+# ---------------------------------------------------------------- reading
+
+def _data_offset(path: Path) -> int:
+    """Byte offset of the array data in a .npy file (after its header)."""
+    with path.open("rb") as fh:
+        version = np.lib.format.read_magic(fh)
+        read_header = np.lib.format.read_array_header_1_0 if version == (1, 0) else np.lib.format.read_array_header_2_0
+        read_header(fh)
+        return fh.tell()
+
+
+def _create_npy(path: Path, shape: tuple[int, ...]) -> None:
+    """An .npy file of `shape` float16 zeros, sparse on disk until written."""
+    with path.open("wb") as fh:
+        np.lib.format.write_array_header_2_0(
+            fh, {"descr": np.lib.format.dtype_to_descr(np.dtype(DTYPE)), "fortran_order": False, "shape": shape})
+        fh.truncate(fh.tell() + int(np.prod(shape)) * np.dtype(DTYPE).itemsize)
+
+
+@dataclass(frozen=True, eq=False)
+class FeatureStore:
+    """A complete store: the maps of one traversal's images under one backbone configuration."""
+
+    path: Path
+    index: dict
+
+    @property
+    def images(self) -> list[str]:
+        return self.index["images"]
+
+    @property
+    def shape(self) -> tuple[int, int, int, int]:
+        return tuple(self.index["shape"])
+
+    def __len__(self) -> int:
+        return self.shape[0]
+
+    @property
+    def maps(self) -> np.ndarray:
+        """All maps as a read-only memory map (touches disk only where indexed)."""
+        return np.load(self.path / MAPS, mmap_mode="r")
+
+    def rows(self, images: Sequence[str]) -> np.ndarray:
+        """Row of each image path in this store; KeyError names the first image it does not hold."""
+        where = {p: i for i, p in enumerate(self.images)}
+        missing = [p for p in images if p not in where]
+        if missing:
+            raise KeyError(f"{self.path}: {len(missing)} image(s) not in the store, e.g. {missing[0]}; rerun the features stage")
+        return np.fromiter((where[p] for p in images), dtype=np.int64, count=len(images))
+
+    def read(self, rows: np.ndarray) -> np.ndarray:
+        """The maps at `rows` as a float16 array, read with plain file reads (no resident memory map)."""
+        rows = np.asarray(rows, dtype=np.int64)
+        per_row = int(np.prod(self.shape[1:]))
+        nbytes = per_row * np.dtype(DTYPE).itemsize
+        out = np.empty((len(rows), *self.shape[1:]), dtype=DTYPE)
+        offset = _data_offset(self.path / MAPS)
+        with (self.path / MAPS).open("rb", buffering=0) as fh:
+            order = np.argsort(rows, kind="stable")
+            i = 0
+            while i < len(order):  # read each run of consecutive rows in one call
+                j = i
+                while j + 1 < len(order) and rows[order[j + 1]] == rows[order[j]] + 1:
+                    j += 1
+                start, count = rows[order[i]], j - i + 1
+                buf = os.pread(fh.fileno(), nbytes * count, offset + int(start) * nbytes)
+                out[order[i:j + 1]] = np.frombuffer(buf, dtype=DTYPE).reshape(count, *self.shape[1:])
+                i = j + 1
+        return out
+
+
+def open_store(path: str | Path, expect: dict | None = None) -> FeatureStore:
+    """Open a complete store; with `expect` (an identity from `identity`), refuse a stale one."""
+    path = Path(path)
+    index_file = path / INDEX
+    if not index_file.is_file() or not (path / MAPS).is_file():
+        raise FileNotFoundError(f"{path}: no complete feature store here; run the features stage (dvc repro features)")
+    index = json.loads(index_file.read_text())
+    if expect is not None:
+        diff = sorted(k for k in set(expect) | set(index) if k != "made" and expect.get(k) != index.get(k))
+        if diff:
+            raise StaleStoreError(f"{path}: stale feature store, differs in {diff}; rerun the features stage")
+    return FeatureStore(path=path, index=index)
+
+
+# ---------------------------------------------------------------- writing
+
+def bf16_supported() -> bool:
+    """Whether this CPU runs bfloat16 natively (AVX512-BF16 or AMX); elsewhere bf16 autocast is slow."""
+    for probe in (getattr(torch.cpu, "_is_avx512_bf16_supported", None), getattr(torch.cpu, "_is_amx_tile_supported", None)):
+        try:
+            if probe is not None and probe():
+                return True
+        except Exception:
+            pass
+    return False
+
+
+def choose_device(device: str = "auto") -> torch.device:
+    if device == "auto":
+        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    if device == "cuda" and not torch.cuda.is_available():
+        raise RuntimeError("features.device = cuda, but no CUDA device is visible; use auto or cpu")
+    return torch.device(device)
+
+
+def precision(fast: bool, device: torch.device) -> str:
+    """`bf16-autocast` for the fast path where the hardware has bf16, else `fp32`."""
+    if fast and (device.type == "cuda" or bf16_supported()):
+        return "bf16-autocast"
+    return "fp32"
+
+
+def identity(backbone: Backbone, images: Sequence[str], image_format: str, shape, height: int, width: int, prec: str) -> dict:
+    """Everything that determines a store's bytes: two stores with equal identities hold the same maps."""
+    return {
+        "version": FORMAT_VERSION,
+        **backbone.identity(),
+        "height": height,
+        "width": width,
+        "precision": prec,
+        "dtype": np.dtype(DTYPE).name,
+        "shape": [len(images), *shape],
+        "image_format": image_format,
+        "images": list(images),
+    }
+
+
+class _Images(Dataset):
+    """Decode and resize one image (in a DataLoader worker): (index, uint8 (3, H, W) RGB tensor)."""
+
+    def __init__(self, images: Sequence[str], image_format: str, height: int, width: int):
+        self.images, self.image_format, self.size = list(images), image_format, [height, width]
+
+    def __len__(self) -> int:
+        return len(self.images)
+
+    def __getitem__(self, i: int):
+        rgb = torch.from_numpy(read_image(self.images[i], self.image_format)).permute(2, 0, 1)
+        if list(rgb.shape[1:]) != self.size:
+            rgb = TF.resize(rgb, self.size, antialias=True)
+        return i, rgb
+
+
+@torch.inference_mode()
+def compute_maps(backbone: Backbone, rgb: torch.Tensor, device: torch.device, prec: str) -> np.ndarray:
+    """One batch: uint8 (B, 3, H, W) -> float16 (B, C, h, w) maps on the CPU."""
+    x = rgb.to(device, non_blocking=True).float()
+    fast = prec == "bf16-autocast"
+    if fast:
+        x = x.contiguous(memory_format=torch.channels_last)
+    out = backbone(x, torch.bfloat16 if fast else None)
+    return out.float().contiguous().cpu().numpy().astype(DTYPE)
+
+
+def _save_done(path: Path, done: np.ndarray) -> None:
+    with atomic_write(path) as tmp:
+        with open(tmp, "wb") as fh:
+            np.save(fh, done)
+
+
+def extract(
+    backbone: Backbone,
+    images: Sequence[str],
+    path: str | Path,
+    *,
+    image_format: str = "rgb",
+    height: int = 480,
+    width: int = 640,
+    batch_size: int = 16,
+    workers: int = 2,
+    fast: bool = True,
+    device: str = "auto",
+    desc: str = "",
+) -> FeatureStore:
+    """Make (or reuse, or resume) the store at `path` for `images`; return it once complete.
+
+    Batches are fixed ranges of `batch_size` images, so a resumed run computes exactly the batches an
+    uninterrupted run would have, and the bytes are the same."""
+    path = Path(path)
+    dev = choose_device(device)
+    prec = precision(fast, dev)
+    from .backbones import output_shape
+
+    shape = output_shape(backbone.name, height, width)
+    if min(shape[1:]) < 1:
+        raise ValueError(f"features.height x width = {height}x{width} is too small for backbone {backbone.name}")
+    expect = identity(backbone, images, image_format, shape, height, width, prec)
+    if path.exists():
+        try:
+            store = open_store(path, expect)
+            print(f"reusing complete store {path}")
+            return store
+        except (StaleStoreError, FileNotFoundError, json.JSONDecodeError) as err:
+            print(f"rebuilding {path}: {err}")
+            shutil.rmtree(path)
+
+    partial = path.with_name(f".{path.name}.partial")
+    n = len(images)
+    n_batches = -(-n // batch_size)
+    done = None
+    if (partial / INDEX).is_file() and (partial / DONE).is_file():
+        old = json.loads((partial / INDEX).read_text())
+        old_done = np.load(partial / DONE)
+        if old == {**expect, "batch_size": batch_size} and len(old_done) == n_batches:
+            done = old_done
+    if done is None:
+        shutil.rmtree(partial, ignore_errors=True)
+        partial.mkdir(parents=True)
+        _create_npy(partial / MAPS, (n, *shape))
+        (partial / INDEX).write_text(json.dumps({**expect, "batch_size": batch_size}))
+        done = np.zeros(n_batches, dtype=bool)
+        _save_done(partial / DONE, done)
+
+    todo = [list(range(b * batch_size, min((b + 1) * batch_size, n))) for b in np.flatnonzero(~done)]
+    loader = DataLoader(
+        _Images(images, image_format, height, width), batch_sampler=todo, num_workers=workers,
+        pin_memory=dev.type == "cuda",
+    )
+    backbone.trunk.to(dev)
+    if prec == "bf16-autocast":
+        backbone.trunk.to(memory_format=torch.channels_last)
+    offset = _data_offset(partial / MAPS)
+    row_bytes = int(np.prod(shape)) * np.dtype(DTYPE).itemsize
+    started = time.perf_counter()
+    bar = tqdm(total=n, initial=n - sum(len(b) for b in todo), desc=desc or path.name, unit="img")
+    with (partial / MAPS).open("r+b") as fh:
+        for idx, rgb in loader:
+            maps = compute_maps(backbone, rgb, dev, prec)
+            fh.seek(offset + int(idx[0]) * row_bytes)
+            fh.write(maps.tobytes())  # plain writes: no resident memory map, memory bounded by the batch
+            fh.flush()
+            os.fsync(fh.fileno())
+            done[int(idx[0]) // batch_size] = True
+            _save_done(partial / DONE, done)
+            bar.update(len(idx))
+    bar.close()
+    index = {**expect, "made": {
+        "device": dev.type, "torch": torch.__version__, "seconds_last_run": round(time.perf_counter() - started, 2),
+    }}
+    (partial / INDEX).write_text(json.dumps(index))
+    (partial / DONE).unlink()
+    os.replace(partial, path)
+    return open_store(path, expect)
+
+
+def prune(root: str | Path, keep: Sequence[str | Path]) -> list[Path]:
+    """Remove everything under `root` that is not one of the `keep` stores (old configurations, partials)."""
+    root, keep = Path(root), {Path(k).resolve() for k in keep}
+    removed = []
+    for store_dir in sorted(root.glob("*/*")):  # stores and .partial folders
+        if store_dir.is_dir() and store_dir.resolve() not in keep:
+            shutil.rmtree(store_dir)
+            removed.append(store_dir)
+    for d in root.glob("*"):
+        if d.is_dir() and not any(d.iterdir()):
+            d.rmdir()
+    return removed
+
+
+def store_name(backbone: str, height: int, width: int) -> str:
+    """Folder of a backbone's stores under the features root, e.g. `efficientnet_lite0-480x640`. Each backbone
+    is listed once in params, so this is unique; its weights are recorded (and checked) in each index."""
+    return f"{backbone}-{height}x{width}"
+
+
+def store_dir(root: str | Path, backbone_params, features_params) -> Path:
+    """Folder holding one backbone configuration's stores (one sub-folder per traversal)."""
+    fp = features_params
+    return Path(root) / store_name(backbone_params.name, fp.height, fp.width)
+
+
+def build(features_params, traversals: dict, root: str | Path) -> "pd.DataFrame":
+    """The features stage: a store for every configured backbone and every traversal in `traversals`
+    (name -> Traversal, the images the split uses); anything else under `root` is removed. Returns one
+    row per store: what it holds and how long this run took for it (0 when it was reused as it was)."""
+    import pandas as pd
+
+    from .backbones import load_backbone
+
+    fp, rows, keep = features_params, [], []
+    for bp in fp.backbones:
+        backbone = load_backbone(bp.name, bp.weights, bp.preprocess)
+        for name, trav in traversals.items():
+            path = store_dir(root, bp, fp) / name
+            started = time.perf_counter()
+            store = extract(
+                backbone, trav.images, path, image_format=trav.image_format, height=fp.height, width=fp.width,
+                batch_size=fp.batch_size, workers=fp.workers, fast=fp.fast, device=fp.device,
+                desc=f"{bp.name} {name}",
+            )
+            seconds = time.perf_counter() - started
+            keep.append(path)
+            rows.append({
+                "backbone": bp.name, "weights": store.index["weights"], "traversal": name, "images": len(store),
+                "map (C, H, W)": "x".join(map(str, store.shape[1:])), "precision": store.index["precision"],
+                "MB": round((path / MAPS).stat().st_size / 2**20, 1), "seconds": round(seconds, 1),
+                "images/s": round(len(store) / seconds, 2) if seconds > 1 else None,
+            })
+    removed = prune(root, keep)
+    if removed:
+        print("removed stores of other configurations:", *removed, sep="\n  ")
+    return pd.DataFrame(rows)
+
+
+def open_stores(root: str | Path, backbone_params, features_params, names) -> dict[str, FeatureStore]:
+    """The complete stores of one backbone configuration for traversals `names`."""
+    folder, fp = store_dir(root, backbone_params, features_params), features_params
+    stores = {n: open_store(folder / n) for n in names}
+    for n, st in stores.items():
+        got = (st.index["backbone"], st.index["height"], st.index["width"])
+        if got != (backbone_params.name, fp.height, fp.width):
+            raise StaleStoreError(f"{st.path}: holds {got}, params ask for {(backbone_params.name, fp.height, fp.width)}; rerun the features stage")
+    return stores

@@ -1,0 +1,90 @@
+"""Nearest-neighbour search between query and database descriptors, in chunks so memory stays bounded.
+
+Descriptors are L2-normalised, so the nearest neighbours by Euclidean distance are those of largest cosine
+similarity (|a - b|^2 = 2 - 2 a.b). A `Descriptors` source hands out rows a chunk at a time, so a
+614,400-d raw map never has to sit in memory for the whole database.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Protocol
+
+import numpy as np
+import torch
+
+
+class Descriptors(Protocol):
+    """Rows of L2-normalised descriptors, read a chunk at a time."""
+
+    def __len__(self) -> int: ...
+
+    def chunk(self, start: int, stop: int) -> np.ndarray: ...
+
+
+@dataclass(frozen=True)
+class InMemory:
+    """Descriptors already in memory: an (N, D) array, normalised here."""
+
+    values: np.ndarray
+
+    def __post_init__(self):
+        v = np.asarray(self.values, dtype=np.float32)
+        object.__setattr__(self, "values", v / np.maximum(np.linalg.norm(v, axis=1, keepdims=True), 1e-12))
+
+    def __len__(self) -> int:
+        return len(self.values)
+
+    def chunk(self, start: int, stop: int) -> np.ndarray:
+        return self.values[start:stop]
+
+
+@dataclass(frozen=True, eq=False)
+class RawMaps:
+    """The raw baseline: backbone maps of some store rows, flattened (C, H, W order) and L2-normalised,
+    read from the store a chunk at a time."""
+
+    store: "FeatureStore"  # noqa: F821 (caevpr.features.FeatureStore)
+    rows: np.ndarray
+
+    def __len__(self) -> int:
+        return len(self.rows)
+
+    def chunk(self, start: int, stop: int) -> np.ndarray:
+        v = self.store.read(self.rows[start:stop]).reshape(stop - start, -1).astype(np.float32)
+        return v / np.maximum(np.linalg.norm(v, axis=1, keepdims=True), 1e-12)
+
+
+@dataclass(frozen=True)
+class Neighbours:
+    """For each query, the `k` nearest database rows (best first) and their cosine similarities."""
+
+    index: np.ndarray  # (M, k) int64
+    similarity: np.ndarray  # (M, k) float32
+
+    @property
+    def distance(self) -> np.ndarray:
+        """Euclidean distances between the L2-normalised descriptors."""
+        return np.sqrt(np.clip(2.0 - 2.0 * self.similarity, 0.0, None))
+
+
+def top_k(queries: Descriptors, database: Descriptors, k: int, chunk: int = 1024) -> Neighbours:
+    """The k most similar database rows for every query, by chunked matrix products (never a full M x N
+    float64 matrix): memory is bounded by `chunk` x `chunk` similarities plus one chunk of each side."""
+    n = len(database)
+    k = min(k, n)
+    all_idx, all_sim = [], []
+    for qa in range(0, len(queries), chunk):
+        q = torch.from_numpy(np.ascontiguousarray(queries.chunk(qa, min(qa + chunk, len(queries))), dtype=np.float32))
+        best_sim = torch.full((len(q), k), -torch.inf)
+        best_idx = torch.zeros((len(q), k), dtype=torch.int64)
+        for da in range(0, n, chunk):
+            d = torch.from_numpy(np.ascontiguousarray(database.chunk(da, min(da + chunk, n)), dtype=np.float32))
+            sim = q @ d.T
+            cand_sim = torch.cat([best_sim, sim], dim=1)
+            cand_idx = torch.cat([best_idx, torch.arange(da, da + len(d)).expand(len(q), -1)], dim=1)
+            # stable sort on -similarity: equal similarities keep the lower database index first
+            order = torch.sort(-cand_sim, dim=1, stable=True).indices[:, :k]
+            best_sim, best_idx = cand_sim.gather(1, order), cand_idx.gather(1, order)
+        all_idx.append(best_idx.numpy())
+        all_sim.append(best_sim.numpy())
+    return Neighbours(index=np.concatenate(all_idx), similarity=np.concatenate(all_sim))

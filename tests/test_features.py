@@ -1,0 +1,144 @@
+"""The feature store: contents, stale-store detection, resuming after SIGKILL, and the bf16 fast path."""
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+import torch
+from skimage import data as skdata
+
+from caevpr import backbones as B
+from caevpr import features as F
+from conftest import ROOT, smooth_rgb
+
+H, W = 64, 96
+
+
+def _images(folder: Path, n: int, seed: int = 0) -> list[str]:
+    rng = np.random.default_rng(seed)
+    folder.mkdir(parents=True, exist_ok=True)
+    paths = []
+    for i in range(n):
+        p = folder / f"{i:04d}.png"
+        cv2.imwrite(str(p), smooth_rgb(rng, 72, 96)[:, :, ::-1])
+        paths.append(str(p))
+    return paths
+
+
+@pytest.fixture(scope="module")
+def lite0():
+    return B.load_backbone("efficientnet_lite0")
+
+
+def test_store_holds_each_images_map_and_says_what_it_is(tmp_path, lite0):
+    images = _images(tmp_path / "img", 7)
+    store = F.extract(lite0, images, tmp_path / "store", height=H, width=W, batch_size=3, workers=0, fast=False)
+    assert store.shape == (7, 112, 4, 6) and store.images == images
+    assert store.maps.dtype == np.float16
+    idx = store.index
+    assert (idx["backbone"], idx["weights"], idx["preprocess"], idx["precision"]) == (
+        "efficientnet_lite0", lite0.weights, "inception", "fp32")
+    # the stored maps are the backbone's output for those images (the same batch: 3, 4, 5)
+    batch = torch.stack([F._Images(images, "rgb", H, W)[i][1] for i in (3, 4, 5)])
+    direct = F.compute_maps(lite0, batch, torch.device("cpu"), "fp32")
+    np.testing.assert_array_equal(store.read([3, 4, 5]), direct)
+    # random-access reads equal the memory map; rows are found by path
+    rows = store.rows([images[5], images[1], images[2]])
+    np.testing.assert_array_equal(rows, [5, 1, 2])
+    np.testing.assert_array_equal(store.read(rows), store.maps[[5, 1, 2]])
+    with pytest.raises(KeyError, match="not in the store"):
+        store.rows(["elsewhere.png"])
+    assert not (tmp_path / ".store.partial").exists()
+
+
+def test_a_stale_store_is_never_used(tmp_path, lite0):
+    images = _images(tmp_path / "img", 5)
+    first = F.extract(lite0, images[:4], tmp_path / "store", height=H, width=W, batch_size=2, workers=0, fast=False)
+    with pytest.raises(F.StaleStoreError, match="images"):
+        F.open_store(first.path, {**first.index, "images": images})
+    with pytest.raises(F.StaleStoreError, match="weights"):
+        F.open_store(first.path, {**first.index, "weights": "random:seed=0"})
+    # asked for other images at the same place, the store is rebuilt rather than reused
+    second = F.extract(lite0, images, tmp_path / "store", height=H, width=W, batch_size=2, workers=0, fast=False)
+    assert len(second) == 5
+    np.testing.assert_array_equal(second.read(np.arange(4)), first.read(np.arange(4)))
+
+
+SLOW_RUN = """
+import sys, time, torch
+from caevpr import backbones as B, features as F
+
+class Slow(torch.nn.Module):  # the same computation, slowed so that the kill lands mid-way
+    def __init__(self, trunk):
+        super().__init__(); self.inner = trunk
+    def forward(self, x, low_precision=None):
+        time.sleep(0.4)
+        return self.inner(x, low_precision)
+
+bb = B.load_backbone("efficientnet_lite0")
+bb = B.Backbone(bb.name, Slow(bb.trunk), bb.preprocess, bb.weights)
+images = sys.argv[2:]
+F.extract(bb, images, sys.argv[1], height=64, width=96, batch_size=2, workers=1, fast=False)
+"""
+
+
+def test_killed_extraction_resumes_and_gives_the_same_bytes(tmp_path, lite0):
+    images = _images(tmp_path / "img", 20)
+    target = tmp_path / "killed" / "trav"
+    partial = target.with_name(".trav.partial")
+    proc = subprocess.Popen([sys.executable, "-c", SLOW_RUN, str(target), *images], cwd=ROOT,
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    deadline = time.time() + 120
+    done = 0
+    while time.time() < deadline and proc.poll() is None:
+        try:
+            done = int(np.load(partial / F.DONE).sum())
+        except (FileNotFoundError, ValueError, EOFError, OSError):
+            done = 0
+        if done >= 3:
+            break
+        time.sleep(0.05)
+    os.kill(proc.pid, signal.SIGKILL)
+    proc.wait()
+    assert 3 <= done < 10, f"the kill did not land mid-way ({done} of 10 batches done)"
+    assert not target.exists(), "an incomplete store was published"
+    done = int(np.load(partial / F.DONE).sum())
+
+    calls = []
+    original = lite0.trunk.forward
+    lite0.trunk.forward = lambda x, low=None: calls.append(len(x)) or original(x, low)
+    try:
+        resumed = F.extract(lite0, images, target, height=H, width=W, batch_size=2, workers=1, fast=False)
+    finally:
+        del lite0.trunk.forward
+    assert sum(calls) == 20 - 2 * done  # only the missing images were computed
+    whole = F.extract(lite0, images, tmp_path / "whole" / "trav", height=H, width=W, batch_size=2, workers=1, fast=False)
+    assert (resumed.path / F.MAPS).read_bytes() == (whole.path / F.MAPS).read_bytes()
+    assert not partial.exists()
+    assert json.loads((resumed.path / F.INDEX).read_text())["images"] == images
+
+
+@pytest.mark.skipif(not F.bf16_supported(), reason="this CPU has no native bfloat16 (AVX512-BF16/AMX)")
+@pytest.mark.parametrize("name, weights", [("efficientnet_lite0", B.IMAGENET), ("vgg16", B.RANDOM), ("alexnet", B.RANDOM)])
+def test_bf16_fast_path_agrees_with_fp32(name, weights):
+    photos = [skdata.chelsea(), skdata.astronaut(), skdata.coffee(), skdata.rocket()]
+    x = torch.stack([torch.from_numpy(cv2.resize(p, (320, 240), interpolation=cv2.INTER_AREA)).permute(2, 0, 1) for p in photos])
+    bb = B.load_backbone(name, weights)
+    exact = F.compute_maps(bb, x, torch.device("cpu"), "fp32").reshape(len(x), -1).astype(np.float64)
+    fast = F.compute_maps(bb, x, torch.device("cpu"), "bf16-autocast").reshape(len(x), -1).astype(np.float64)
+    cosine = (exact * fast).sum(1) / np.linalg.norm(exact, axis=1) / np.linalg.norm(fast, axis=1)
+    assert cosine.min() > 0.999, cosine
+
+
+def test_prune_keeps_only_the_current_stores(tmp_path):
+    for d in ("a-8x8/t1", "a-8x8/t2", "b-8x8/t1", "a-8x8/.t3.partial"):
+        (tmp_path / d).mkdir(parents=True)
+    removed = F.prune(tmp_path, [tmp_path / "a-8x8/t1"])
+    assert sorted(p.relative_to(tmp_path).as_posix() for p in removed) == ["a-8x8/.t3.partial", "a-8x8/t2", "b-8x8/t1"]
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["a-8x8"]

@@ -1,0 +1,144 @@
+"""CAE training: training region only, reproducible, resumable after SIGKILL, and stopping on divergence."""
+import json
+import os
+import signal
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from caevpr import features as F
+from caevpr import split as S
+from caevpr import train as T
+from caevpr.data import EvalPair, Traversal
+from caevpr.params import TrainParams
+from conftest import ROOT
+
+SHAPE = (8, 16, 12)  # the smallest grid family the CAE takes: fast to train
+N = 40
+
+
+def _store(path: Path, maps: np.ndarray, images: list[str]) -> F.FeatureStore:
+    path.mkdir(parents=True)
+    np.save(path / F.MAPS, maps.astype(np.float16))
+    index = {"version": F.FORMAT_VERSION, "backbone": "synthetic", "weights": "random:seed=0", "preprocess": "none",
+             "height": 0, "width": 0, "precision": "fp32", "dtype": "float16", "shape": list(maps.shape),
+             "image_format": "rgb", "images": images}
+    (path / F.INDEX).write_text(json.dumps(index))
+    return F.open_store(path)
+
+
+def _world(root: Path, corrupt: bool = False):
+    """Two traversals of N places known by frame: maps = place pattern + condition noise; a saved split."""
+    rng = np.random.default_rng(0)
+    places = rng.normal(size=(N, *SHAPE))
+    stores, travs = {}, {}
+    for k, name in enumerate(("day", "night")):
+        images = [f"{name}/{i:03d}.png" for i in range(N)]
+        maps = places + 0.6 * rng.normal(size=places.shape) + k
+        if corrupt:
+            maps[3] = np.nan
+        stores[name] = _store(root / "features" / name, maps, images)
+        travs[name] = Traversal(name, name, tuple(images), frames=np.arange(N))
+    labels = np.array(["train"] * 24 + ["buffer"] * 4 + ["val"] * 4 + ["test"] * 8, dtype=object)
+    regions = {n: labels.copy() for n in travs}
+    pairs = [EvalPair.from_frame_window("day__night", travs["day"], travs["night"].subset(labels == r), 1, region=r,
+                                        meta={"label": "dbDay vs. qNight"}) for r in ("val", "test")]
+    split = S.Split(travs, regions, pairs)
+    S.save(split, root / "split")
+    return S.load(root / "split"), {n: F.open_store(root / "features" / n) for n in travs}
+
+
+def _params(**kw) -> TrainParams:
+    base = dict(backbones=["efficientnet_lite0"], d1=[4], d2=[4], d3=[4], variants=["c1"], epochs=4, batch_size=16,
+                lr=1e-3, seed=43, eval_every=2, fast=False)
+    return TrainParams(**{**base, **kw})
+
+
+CFG = T.TrainConfig("synthetic", 4, 4, 4)
+
+
+def _run(root: Path, out: str, tp: TrainParams, corrupt: bool = False, progress=None) -> T.Result:
+    split, stores = _world(root, corrupt) if not (root / "split").exists() else (S.load(root / "split"), {
+        n: F.open_store(root / "features" / n) for n in ("day", "night")})
+    val_pairs = [p for p in split.pairs if p.region == "val"]
+    return T.train(CFG, tp, T.region_set(split, stores, "train"), T.region_set(split, stores, "val"), val_pairs,
+                   stores, root / out, progress=progress)
+
+
+def _weights(folder: Path) -> dict:
+    return torch.load(folder / T.LAST, weights_only=True)["model"]
+
+
+def test_training_reads_only_training_region_maps(tmp_path):
+    split, stores = _world(tmp_path)
+    ts = T.region_set(split, stores, "train")
+    assert len(ts) == 48
+    for s_idx, row in zip(ts.which, ts.rows):
+        name = ts.stores[s_idx].path.name
+        assert split.regions[name][row] == "train"
+
+
+def test_same_seed_same_data_gives_identical_weights_and_metrics(tmp_path):
+    a = _run(tmp_path, "a", _params())
+    b = _run(tmp_path, "b", _params())
+    for k, v in _weights(tmp_path / "a").items():
+        assert torch.equal(v, _weights(tmp_path / "b")[k]), k
+    cols = ["epoch", "train_loss", "val_loss", "val_r1", "val_r5"]
+    assert a.history[cols].equals(b.history[cols])
+    assert a.history["train_loss"].iloc[-1] < a.history["train_loss"].iloc[1]  # it learns
+    assert list(a.history["epoch"]) == [0, 1, 2, 3, 4]
+    assert a.history["val_r1"].notna().tolist() == [True, False, True, False, True]
+    assert (tmp_path / "a" / T.BEST).is_file() and a.summary["best_epoch"] in (2, 4)
+
+
+KILLED_RUN = """
+import os, signal, sys
+sys.path.insert(0, {tests!r})
+from pathlib import Path
+import test_train as t
+
+def die(row):
+    if row["epoch"] == 2:
+        os.kill(os.getpid(), signal.SIGKILL)
+
+t._run(Path({root!r}), "killed", t._params(), progress=die)
+"""
+
+
+def test_a_killed_run_resumes_and_ends_with_the_same_weights(tmp_path):
+    whole = _run(tmp_path, "whole", _params())
+    script = KILLED_RUN.format(tests=str(ROOT / "tests"), root=str(tmp_path))
+    proc = subprocess.run([sys.executable, "-c", script], cwd=ROOT, capture_output=True, text=True)
+    assert proc.returncode == -signal.SIGKILL, proc.stderr
+    assert not (tmp_path / "killed" / T.LAST).exists()  # nothing final was published
+    state = torch.load(tmp_path / "killed" / T.STATE, weights_only=True)
+    assert state["epoch"] == 2
+    resumed = _run(tmp_path, "killed", _params())
+    for k, v in _weights(tmp_path / "whole").items():
+        assert torch.equal(v, _weights(tmp_path / "killed")[k]), k
+    cols = ["epoch", "train_loss", "val_loss", "val_r1", "val_r5"]
+    assert resumed.history[cols].equals(whole.history[cols])
+
+
+def test_more_epochs_continue_from_the_checkpoint(tmp_path):
+    _run(tmp_path, "short", _params(epochs=2))
+    longer = _run(tmp_path, "short", _params(epochs=4))
+    _run(tmp_path, "whole", _params(epochs=4))
+    assert len(longer.history) == 5
+    for k, v in _weights(tmp_path / "whole").items():
+        assert torch.equal(v, _weights(tmp_path / "short")[k]), k
+
+
+def test_other_settings_do_not_resume_a_checkpoint(tmp_path, capsys):
+    _run(tmp_path, "run", _params(epochs=2))
+    _run(tmp_path, "run", _params(epochs=2, lr=2e-3))
+    assert "training from scratch" in capsys.readouterr().out
+
+
+def test_nan_loss_stops_naming_the_configuration_and_epoch(tmp_path):
+    with pytest.raises(T.TrainingDiverged, match=r"synthetic_4-4-4_c1: training loss became nan at epoch 1"):
+        _run(tmp_path, "nan", _params(), corrupt=True)
