@@ -110,6 +110,7 @@ stages:
       - train.seed
       - train.eval_every
       - train.fast
+      - features.jitter_copies
     outs:
       - data/models/${item.backbone}_${item.d1}-${item.d2}-${item.d3}_${item.variant}:
           persist: true           # the per-epoch checkpoint: a killed run resumes from it
@@ -126,10 +127,128 @@ stages:
       - reports/metrics/train_${item.backbone}_${item.d1}-${item.d2}-${item.d3}_${item.variant}.json:
           cache: false
 
+  baselines:
+    cmd: python -m caevpr.notebook notebooks/04_baselines.ipynb
+    deps:
+      - notebooks/04_baselines.ipynb
+      - src/caevpr/notebook.py
+      - src/caevpr/params.py
+      - src/caevpr/baselines.py
+      - src/caevpr/features.py
+      - src/caevpr/train.py
+      - src/caevpr/split.py
+      - src/caevpr/io.py
+      - data/split
+      - data/features
+    params:
+      - evaluate.pca_dims
+    outs:
+      - data/baselines
+      - reports/04_baselines.ipynb:
+          cache: false
+      - reports/04_baselines.html:
+          cache: false
+
+  evaluate:
+    foreach: ${split.pairs}       # one stage per pair: evaluate@0, evaluate@1, ... (in split.pairs order)
+    do:
+      cmd: >-
+        python -m caevpr.notebook notebooks/05_evaluate.ipynb --suffix _${item.database}__${item.query}
+        -p database ${item.database} -p query ${item.query}
+      deps:
+        - notebooks/05_evaluate.ipynb
+        - src/caevpr/notebook.py
+        - src/caevpr/params.py
+        - src/caevpr/evaluate.py
+        - src/caevpr/baselines.py
+        - src/caevpr/retrieval.py
+        - src/caevpr/metrics.py
+        - src/caevpr/cae.py
+        - src/caevpr/train.py
+        - src/caevpr/features.py
+        - src/caevpr/split.py
+        - src/caevpr/io.py
+        - data/split
+        - data/features
+        - data/baselines
+        - data/models
+      params:
+        - evaluate
+        - features.backbones
+        - train.backbones
+        - train.d1
+        - train.d2
+        - train.d3
+        - train.variants
+      outs:
+        - reports/eval/${item.database}__${item.query}:
+            cache: false
+        - reports/05_evaluate_${item.database}__${item.query}.ipynb:
+            cache: false
+        - reports/05_evaluate_${item.database}__${item.query}.html:
+            cache: false
+      metrics:
+        - reports/metrics/eval_${item.database}__${item.query}.json:
+            cache: false
+
+  report:
+    cmd: python -m caevpr.notebook notebooks/06_report.ipynb
+    deps:
+      - notebooks/06_report.ipynb
+      - src/caevpr/notebook.py
+      - src/caevpr/params.py
+      - src/caevpr/report.py
+      - src/caevpr/evaluate.py
+      - src/caevpr/plots.py
+      - src/caevpr/images.py
+      - src/caevpr/split.py
+      - data/split
+      - reports/eval
+      - reports/metrics
+      - reports/tables/table1_datasets.md
+    params:
+      - report
+      - data.root
+      - data.environment
+    outs:
+      - reports/06_report.ipynb:
+          cache: false
+      - reports/06_report.html:
+          cache: false
+      - reports/tables/table2_ablation.md:
+          cache: false
+      - reports/tables/table2_ablation.csv:
+          cache: false
+      - reports/tables/table3_results.md:
+          cache: false
+      - reports/tables/table3_results.csv:
+          cache: false
+      - reports/figures/fig1_examples.png:
+          cache: false
+      - reports/figures/fig1_examples.pdf:
+          cache: false
+      - reports/figures/fig5_ap_vs_dimension.png:
+          cache: false
+      - reports/figures/fig5_ap_vs_dimension.pdf:
+          cache: false
+      - reports/figures/fig6_distance_distributions.png:
+          cache: false
+      - reports/figures/fig6_distance_distributions.pdf:
+          cache: false
+      - reports/figures/fig7_precision_recall.png:
+          cache: false
+      - reports/figures/fig7_precision_recall.pdf:
+          cache: false
+
 metrics:
   - reports/metrics
 
 plots:
+  - reports/figures/fig4_route_split.png
+  - reports/figures/fig5_ap_vs_dimension.png
+  - reports/figures/fig6_distance_distributions.png
+  - reports/figures/fig7_precision_recall.png
+  - reports/figures/fig1_examples.png
   - training loss:
       template: linear
       x: epoch

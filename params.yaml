@@ -19,7 +19,7 @@ demo:                        # the synthetic smoke-test town (not a benchmark)
   block_m: 80.0
   street_m: 14.0             # kerb to kerb plus sidewalks
   route_m: 2000.0            # length of the route driven by every traversal
-  frame_m: 4.0               # metres between rendered frames
+  frame_m: 6.0               # metres between rendered frames
   width: 640                 # the paper's input resolution
   height: 480
   gps_noise_m: 1.5           # slowly drifting GPS error of each traversal
@@ -50,6 +50,7 @@ features:                    # backbone maps of every image the split uses, cach
   workers: 2                 # processes decoding images while the model runs
   fast: true                 # channels_last + bf16 autocast where the CPU/GPU has bf16 (false: fp32)
   device: auto               # cuda when visible, else cpu
+  jitter_copies: 0           # k > 0: also cache k colour-jittered copies of every training image (authors' code; not the paper)
   backbones:                 # name: vgg16 | alexnet | alexnet_matconvnet | efficientnet_lite0/1/2
     - {name: efficientnet_lite0, weights: imagenet}   # real ImageNet weights from PyPI: the offline default
 
@@ -59,9 +60,24 @@ train:                       # one CAE per combination of the lists below (a DVC
   d2: [128]
   d3: [32, 128]              # descriptor = d3 x 4 x 8: 1024-d and the paper's 4096-d
   variants: [c1]             # c1 = the paper's; c2 = Table 2's 3x3 stride-1 encoder
-  epochs: 40
-  batch_size: 128            # the paper
+  epochs: 12                 # the demo's validation recall levels off after ~250 updates (reports/figures/train_*.png)
+  batch_size: 32             # the paper: 128; 32 gives the small demo 4x the updates per epoch (see README)
   lr: 0.001                  # Adam (the paper)
   seed: 43                   # the authors' code
-  eval_every: 5              # validation Recall@1/5 every 5 epochs (the authors' code)
+  eval_every: 3              # validation Recall@1/5 every 3 epochs (the authors' code: 5)
   fast: true                 # bf16 autocast for the CAE (false: fp32)
+
+evaluate:                    # every descriptor scored on every test pair (one DVC stage per pair)
+  recall_at: [1, 5, 10, 20]  # the paper: 1, 5, 10; the authors' code also 20
+  keep_top: 5                # retrievals saved per query (Figure 1)
+  chunk: 1024                # rows per chunk of the nearest-neighbour search: bounds its memory
+  histogram_bins: 100        # L2-distance histograms over [0, 2] (Figure 6)
+  raw: true                  # the raw backbone map, flattened and L2-normalised (the paper's AlexNet/VGG16 rows)
+  pooling: [gem, max, avg]   # global pooling baselines the paper discusses
+  gem_p: 3.0
+  pca_dims: [256, 1024]      # PCA and PCA-whitening fitted on training maps (capped at their number)
+  netvlad: null              # path of a Pitts30k NetVLAD checkpoint (OpenIBL); null: reported as not available
+
+report:
+  ablation_pair: night__snow # Table 2's pair (the paper: dbNight vs. qSnow)
+  examples: 4                # queries shown with their retrievals in Figure 1

@@ -142,3 +142,18 @@ def test_prune_keeps_only_the_current_stores(tmp_path):
     removed = F.prune(tmp_path, [tmp_path / "a-8x8/t1"])
     assert sorted(p.relative_to(tmp_path).as_posix() for p in removed) == ["a-8x8/.t3.partial", "a-8x8/t2", "b-8x8/t1"]
     assert sorted(p.name for p in tmp_path.iterdir()) == ["a-8x8"]
+
+
+def test_jittered_copies_differ_from_the_images_and_repeat_exactly(tmp_path, lite0):
+    images = _images(tmp_path / "img", 4)
+    kw = dict(height=H, width=W, batch_size=2, workers=1, fast=False)
+    plain = F.extract(lite0, images, tmp_path / "plain", **kw)
+    one = F.extract(lite0, images, tmp_path / "j1", jitter=1, **kw)
+    again = F.extract(lite0, images, tmp_path / "j1_again", jitter=1, **kw)
+    two = F.extract(lite0, images, tmp_path / "j2", jitter=2, **kw)
+    assert one.index["jitter"] == 1 and plain.index["jitter"] == 0
+    assert (one.path / F.MAPS).read_bytes() == (again.path / F.MAPS).read_bytes()
+    assert not np.array_equal(one.read(np.arange(4)), plain.read(np.arange(4)))
+    assert not np.array_equal(one.read(np.arange(4)), two.read(np.arange(4)))
+    with pytest.raises(F.StaleStoreError, match="jitter"):
+        F.open_store(one.path, plain.index)

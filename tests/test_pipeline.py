@@ -33,13 +33,15 @@ def repo(tmp_path_factory):
     subprocess.run(["git", "init", "-q"], cwd=dst, check=True)
     p = yaml.safe_load((dst / "params.yaml").read_text())
     p["demo"].update(blocks=5, block_m=60.0, route_m=600.0, frame_m=10.0, width=96, height=72)
-    p["features"].update(height=72, width=96, batch_size=8)
+    p["features"].update(height=256, width=192, batch_size=8)  # lite0: a 16x12 map, the CAE's smallest grid family
+    p["train"].update(d1=[8], d2=[8], d3=[4], epochs=2, batch_size=16, eval_every=1)
     (dst / "params.yaml").write_text(yaml.safe_dump(p, sort_keys=False))
     return dst
 
 
-STAGES = ("demo", "split", "features")
-STORE = "data/features/efficientnet_lite0-72x96"
+STAGES = ("demo", "split", "features", "train@efficientnet_lite0-8-8-4-c1")
+STORE = "data/features/efficientnet_lite0-256x192"
+CONFIG = "efficientnet_lite0_8-8-4_c1"
 
 
 def test_repro_runs_every_stage_then_is_a_no_op(repo):
@@ -49,10 +51,16 @@ def test_repro_runs_every_stage_then_is_a_no_op(repo):
     for f in ("reports/00_demo.ipynb", "reports/00_demo.html", "reports/01_split.html",
               "reports/figures/fig4_route_split.png", "reports/figures/fig4_route_split.pdf",
               "reports/tables/table1_datasets.md", "data/split/split.csv", "data/split/pairs.json",
-              "reports/02_features.html", f"{STORE}/night/maps.npy", f"{STORE}/night/index.json"):
+              "reports/02_features.html", f"{STORE}/night/maps.npy", f"{STORE}/night/index.json",
+              f"reports/03_train_{CONFIG}.html", f"reports/figures/train_{CONFIG}.png", f"reports/train/{CONFIG}.csv",
+              f"data/models/{CONFIG}/last.pt", f"data/models/{CONFIG}/best.pt"):
         assert (repo / f).is_file(), f
     assert "dbNight vs. qSnow" in (repo / "reports/tables/table1_datasets.md").read_text()
-    assert json.loads((repo / STORE / "snow/index.json").read_text())["shape"][1:] == [112, 5, 6]
+    assert json.loads((repo / STORE / "snow/index.json").read_text())["shape"][1:] == [112, 16, 12]
+    summary = json.loads((repo / f"reports/metrics/train_{CONFIG}.json").read_text())
+    assert summary["epochs"] == 2 and summary["dim"] == 4 * 1 * 1 and 0 <= summary["val_r1"] <= 1
+    shown = _dvc(repo, "metrics", "show")
+    assert f"train_{CONFIG}.json" in shown and "val_r1" in shown
     again = _dvc(repo, "repro")
     assert "Running stage" not in again and "up to date" in again
 
@@ -66,12 +74,22 @@ def test_changing_a_split_parameter_reruns_the_split_and_what_follows_it(repo):
     assert "Running stage 'demo'" not in log
 
 
+def test_adding_a_dimension_trains_only_that_configuration(repo):
+    p = yaml.safe_load((repo / "params.yaml").read_text())
+    p["train"]["d3"] = [4, 6]
+    (repo / "params.yaml").write_text(yaml.safe_dump(p, sort_keys=False))
+    log = _dvc(repo, "repro")
+    assert "Running stage 'train@efficientnet_lite0-8-8-6-c1'" in log
+    assert "Running stage 'train@efficientnet_lite0-8-8-4-c1'" not in log and "Running stage 'features'" not in log
+
+
 def test_adding_a_backbone_computes_only_its_stores(repo):
     p = yaml.safe_load((repo / "params.yaml").read_text())
     p["features"]["backbones"].append({"name": "alexnet", "weights": "random"})
     (repo / "params.yaml").write_text(yaml.safe_dump(p, sort_keys=False))
     log = _dvc(repo, "repro")
     assert "Running stage 'features'" in log and "Running stage 'split'" not in log
-    assert (repo / "data/features/alexnet-72x96/night/maps.npy").is_file()
+    assert (repo / "data/features/alexnet-256x192/night/maps.npy").is_file()
+    assert "Running stage 'train" not in log  # its stores did not change
     for trav in ("sun_cloud", "night", "autumn", "snow"):
         assert f"reusing complete store {STORE}/{trav}" in log  # not recomputed

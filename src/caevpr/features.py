@@ -149,9 +149,11 @@ def precision(fast: bool, device: torch.device) -> str:
     return "fp32"
 
 
-def identity(backbone: Backbone, images: Sequence[str], image_format: str, shape, height: int, width: int, prec: str) -> dict:
+def identity(backbone: Backbone, images: Sequence[str], image_format: str, shape, height: int, width: int, prec: str,
+             jitter: int = 0) -> dict:
     """Everything that determines a store's bytes: two stores with equal identities hold the same maps."""
     return {
+        "jitter": jitter,
         "version": FORMAT_VERSION,
         **backbone.identity(),
         "height": height,
@@ -164,17 +166,33 @@ def identity(backbone: Backbone, images: Sequence[str], image_format: str, shape
     }
 
 
+JITTER = "~jitter"  # store name suffix of the k-th colour-jittered copy of a traversal's training images
+
+
+def color_jitter(rgb: torch.Tensor, copy: int, i: int) -> torch.Tensor:
+    """The authors' training augmentation, ColorJitter(0.7, 0.7, 0.7, 0.5) before the resize, drawn from a
+    seed fixed by (copy, image index) so a copy is the same in every run and in every worker."""
+    from torchvision.transforms import v2
+
+    with torch.random.fork_rng(devices=[]):
+        torch.manual_seed(1_000_003 * copy + i)
+        return v2.ColorJitter(brightness=0.7, contrast=0.7, saturation=0.7, hue=0.5)(rgb)
+
+
 class _Images(Dataset):
     """Decode and resize one image (in a DataLoader worker): (index, uint8 (3, H, W) RGB tensor)."""
 
-    def __init__(self, images: Sequence[str], image_format: str, height: int, width: int):
+    def __init__(self, images: Sequence[str], image_format: str, height: int, width: int, jitter: int = 0):
         self.images, self.image_format, self.size = list(images), image_format, [height, width]
+        self.jitter = jitter
 
     def __len__(self) -> int:
         return len(self.images)
 
     def __getitem__(self, i: int):
         rgb = torch.from_numpy(read_image(self.images[i], self.image_format)).permute(2, 0, 1)
+        if self.jitter:
+            rgb = color_jitter(rgb, self.jitter, i)
         if list(rgb.shape[1:]) != self.size:
             rgb = TF.resize(rgb, self.size, antialias=True)
         return i, rgb
@@ -210,11 +228,13 @@ def extract(
     fast: bool = True,
     device: str = "auto",
     desc: str = "",
+    jitter: int = 0,
 ) -> FeatureStore:
     """Make (or reuse, or resume) the store at `path` for `images`; return it once complete.
 
     Batches are fixed ranges of `batch_size` images, so a resumed run computes exactly the batches an
-    uninterrupted run would have, and the bytes are the same."""
+    uninterrupted run would have, and the bytes are the same. `jitter` = k > 0 stores the k-th
+    colour-jittered copy of the images instead (see `color_jitter`)."""
     path = Path(path)
     dev = choose_device(device)
     prec = precision(fast, dev)
@@ -223,7 +243,7 @@ def extract(
     shape = output_shape(backbone.name, height, width)
     if min(shape[1:]) < 1:
         raise ValueError(f"features.height x width = {height}x{width} is too small for backbone {backbone.name}")
-    expect = identity(backbone, images, image_format, shape, height, width, prec)
+    expect = identity(backbone, images, image_format, shape, height, width, prec, jitter)
     if path.exists():
         try:
             store = open_store(path, expect)
@@ -252,7 +272,7 @@ def extract(
 
     todo = [list(range(b * batch_size, min((b + 1) * batch_size, n))) for b in np.flatnonzero(~done)]
     loader = DataLoader(
-        _Images(images, image_format, height, width), batch_sampler=todo, num_workers=workers,
+        _Images(images, image_format, height, width, jitter), batch_sampler=todo, num_workers=workers,
         pin_memory=dev.type == "cuda",
     )
     backbone.trunk.to(dev)
@@ -308,29 +328,33 @@ def store_dir(root: str | Path, backbone_params, features_params) -> Path:
     return Path(root) / store_name(backbone_params.name, fp.height, fp.width)
 
 
-def build(features_params, traversals: dict, root: str | Path) -> "pd.DataFrame":
-    """The features stage: a store for every configured backbone and every traversal in `traversals`
-    (name -> Traversal, the images the split uses); anything else under `root` is removed. Returns one
-    row per store: what it holds and how long this run took for it (0 when it was reused as it was)."""
+def build(features_params, split, root: str | Path) -> "pd.DataFrame":
+    """The features stage: for every configured backbone, a store per traversal of the images the split
+    uses (`Split.used`), and `features.jitter_copies` colour-jittered stores of each traversal's training
+    images; anything else under `root` is removed. Returns one row per store: what it holds and how long
+    this run took for it (about 0 s when a complete store was reused)."""
     import pandas as pd
 
     from .backbones import load_backbone
 
     fp, rows, keep = features_params, [], []
+    jobs = [(name, trav, 0) for name, trav in split.used().items()]
+    jobs += [(f"{name}{JITTER}{k}", split.in_region(name, "train"), k)
+             for k in range(1, fp.jitter_copies + 1) for name in split.used()]
     for bp in fp.backbones:
         backbone = load_backbone(bp.name, bp.weights, bp.preprocess)
-        for name, trav in traversals.items():
+        for name, trav, jitter in jobs:
             path = store_dir(root, bp, fp) / name
             started = time.perf_counter()
             store = extract(
                 backbone, trav.images, path, image_format=trav.image_format, height=fp.height, width=fp.width,
                 batch_size=fp.batch_size, workers=fp.workers, fast=fp.fast, device=fp.device,
-                desc=f"{bp.name} {name}",
+                desc=f"{bp.name} {name}", jitter=jitter,
             )
             seconds = time.perf_counter() - started
             keep.append(path)
             rows.append({
-                "backbone": bp.name, "weights": store.index["weights"], "traversal": name, "images": len(store),
+                "backbone": bp.name, "weights": store.index["weights"], "store": name, "images": len(store),
                 "map (C, H, W)": "x".join(map(str, store.shape[1:])), "precision": store.index["precision"],
                 "MB": round((path / MAPS).stat().st_size / 2**20, 1), "seconds": round(seconds, 1),
                 "images/s": round(len(store) / seconds, 2) if seconds > 1 else None,
@@ -341,9 +365,13 @@ def build(features_params, traversals: dict, root: str | Path) -> "pd.DataFrame"
     return pd.DataFrame(rows)
 
 
-def open_stores(root: str | Path, backbone_params, features_params, names) -> dict[str, FeatureStore]:
-    """The complete stores of one backbone configuration for traversals `names`."""
+def open_stores(root: str | Path, backbone_params, features_params, names, jitter: bool = False) -> dict[str, FeatureStore]:
+    """The complete stores of one backbone configuration for traversals `names`, with their
+    `features.jitter_copies` jittered training copies (named `<traversal>~jitter<k>`) when `jitter`."""
     folder, fp = store_dir(root, backbone_params, features_params), features_params
+    names = list(names)
+    if jitter:
+        names += [f"{n}{JITTER}{k}" for k in range(1, fp.jitter_copies + 1) for n in list(names)]
     stores = {n: open_store(folder / n) for n in names}
     for n, st in stores.items():
         got = (st.index["backbone"], st.index["height"], st.index["width"])

@@ -136,6 +136,10 @@ class FeaturesParams(_Section):
     workers: int = Field(ge=0, le=64, description="DataLoader processes decoding images")
     fast: bool = Field(description="channels_last + bfloat16 autocast where the hardware has bf16")
     device: Literal["auto", "cpu", "cuda"] = "auto"
+    jitter_copies: int = Field(
+        default=0, ge=0, le=20,
+        description="colour-jittered copies of each training image to cache (the authors' code augments; the paper does not)",
+    )
     backbones: list[BackboneParams] = Field(min_length=1)
 
     @field_validator("backbones")
@@ -184,12 +188,42 @@ class TrainParams(_Section):
         return _no_duplicates(f"train.{info.field_name}", v)
 
 
+class EvaluateParams(_Section):
+    """Descriptor methods scored on every test pair, and how (src/caevpr/evaluate.py, baselines.py)."""
+
+    recall_at: list[int] = Field(min_length=1, description="Recall@N for these N (the paper: 1, 5, 10)")
+    keep_top: int = Field(ge=1, le=100, description="retrievals saved per query, for the examples figure")
+    chunk: int = Field(ge=16, le=65_536, description="rows per chunk of the nearest-neighbour search (memory bound)")
+    histogram_bins: int = Field(ge=10, le=10_000)
+    raw: bool = Field(description="score the raw backbone map (flattened, L2-normalised)")
+    pooling: list[Literal["gem", "max", "avg"]] = Field(default_factory=list)
+    gem_p: float = Field(default=3.0, gt=0.0, le=100.0)
+    pca_dims: list[int] = Field(default_factory=list, description="PCA and PCA-whitening to these dimensions")
+    netvlad: str | None = Field(default=None, description="a Pitts30k NetVLAD checkpoint (OpenIBL); null: row reported as not available")
+
+    @field_validator("recall_at", "pca_dims")
+    @classmethod
+    def _positive_unique_sorted(cls, v, info):
+        if any(x < 1 for x in v):
+            raise ValueError(f"values must be at least 1, got {v}")
+        return sorted(_no_duplicates(f"evaluate.{info.field_name}", v))
+
+
+class ReportParams(_Section):
+    """Which results the paper's tables and figures are drawn from (src/caevpr/report.py)."""
+
+    ablation_pair: str = Field(min_length=1, description="pair (database__query) of Table 2; the paper: dbNight vs. qSnow")
+    examples: int = Field(ge=1, le=20, description="queries shown in Figure 1")
+
+
 class Params(_Section):
     data: DataParams
     demo: DemoParams
     split: SplitParams
     features: FeaturesParams
     train: TrainParams
+    evaluate: EvaluateParams
+    report: ReportParams
 
     @model_validator(mode="after")
     def _names_exist(self):
@@ -204,6 +238,9 @@ class Params(_Section):
                     )
             if p.database == p.query:
                 raise ValueError(f"split.pairs[{i}] uses {p.database!r} as both database and query")
+        pair_names = [f"{p.database}__{p.query}" for p in self.split.pairs]
+        if self.report.ablation_pair not in pair_names:
+            raise ValueError(f"report.ablation_pair={self.report.ablation_pair!r} is not a pair of split.pairs {pair_names}")
         cached = [b.name for b in self.features.backbones]
         for b in self.train.backbones:
             if b not in cached:

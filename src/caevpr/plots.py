@@ -70,13 +70,15 @@ def save_figure(fig: plt.Figure, stem: str | Path) -> list[Path]:
     return out
 
 
-def save_table(df: pd.DataFrame, stem: str | Path, caption: str = "") -> list[Path]:
-    """Write `df` as stem.csv and stem.md (with the caption above the Markdown table)."""
+def save_table(df: pd.DataFrame, stem: str | Path, caption: str = "", markdown: pd.DataFrame | None = None) -> list[Path]:
+    """Write `df` as stem.csv and stem.md (with the caption above the Markdown table); `markdown`, if
+    given, is the same table formatted for reading (e.g. best values in bold)."""
     csv, md = Path(f"{stem}.csv"), Path(f"{stem}.md")
     with atomic_write(csv) as tmp:
         df.to_csv(tmp, index=False)
     with atomic_write(md) as tmp:
-        Path(tmp).write_text((f"{caption}\n\n" if caption else "") + df.to_markdown(index=False) + "\n")
+        shown = df if markdown is None else markdown
+        Path(tmp).write_text((f"{caption}\n\n" if caption else "") + shown.to_markdown(index=False) + "\n")
     return [csv, md]
 
 

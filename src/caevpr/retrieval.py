@@ -88,3 +88,30 @@ def top_k(queries: Descriptors, database: Descriptors, k: int, chunk: int = 1024
         all_idx.append(best_idx.numpy())
         all_sim.append(best_sim.numpy())
     return Neighbours(index=np.concatenate(all_idx), similarity=np.concatenate(all_sim))
+
+
+def distance_histograms(queries: Descriptors, database: Descriptors, positives, bins: int = 100, chunk: int = 1024):
+    """Histograms over [0, 2] of the L2 distances of all query-database pairs, split into true and false
+    matches by `positives` (per query, the correct database rows); chunked like `top_k`."""
+    from .metrics import DistanceHistograms
+
+    edges = np.linspace(0.0, 2.0, bins + 1)
+    true_counts, false_counts = np.zeros(bins, np.int64), np.zeros(bins, np.int64)
+    sums, counts = np.zeros(2), np.zeros(2, np.int64)
+    n = len(database)
+    for qa in range(0, len(queries), chunk):
+        q = torch.from_numpy(np.ascontiguousarray(queries.chunk(qa, min(qa + chunk, len(queries))), dtype=np.float32))
+        truth = np.zeros((len(q), n), dtype=bool)
+        for i, pos in enumerate(positives[qa:qa + len(q)]):
+            truth[i, pos] = True
+        for da in range(0, n, chunk):
+            d = torch.from_numpy(np.ascontiguousarray(database.chunk(da, min(da + chunk, n)), dtype=np.float32))
+            dist = torch.sqrt(torch.clamp(2.0 - 2.0 * (q @ d.T), min=0.0)).numpy()
+            t = truth[:, da:da + len(d)]
+            for k, (mask, hist) in enumerate(((t, true_counts), (~t, false_counts))):
+                values = dist[mask]
+                hist += np.histogram(values, bins=edges)[0]
+                sums[k] += values.sum(dtype=np.float64)
+                counts[k] += values.size
+    means = np.divide(sums, counts, out=np.full(2, np.nan), where=counts > 0)
+    return DistanceHistograms(edges, true_counts, false_counts, float(means[0]), float(means[1]))

@@ -25,7 +25,7 @@ from tqdm import tqdm
 from . import metrics, retrieval
 from .cae import CAE, CAEConfig
 from .data import EvalPair
-from .features import FeatureStore
+from .features import JITTER, FeatureStore
 from .io import atomic_write
 
 STATE, LAST, BEST = "state.pt", "last.pt", "best.pt"
@@ -93,11 +93,14 @@ class MapSet:
 
 
 def region_set(split, stores: dict[str, FeatureStore], region: str) -> MapSet:
-    """The maps of every traversal's images in `region` (the training set: region "train")."""
+    """The maps of every traversal's images in `region` (the training set: region "train", which also
+    takes the colour-jittered training copies among `stores`)."""
     parts = []
     for name, store in stores.items():
-        imgs = split.in_region(name, region).images if name in split.traversals else ()
-        parts.append((store, store.rows(imgs)))
+        base, jittered, _ = name.partition(JITTER)
+        if jittered and region != "train":
+            continue
+        parts.append((store, store.rows(split.in_region(base, region).images)))
     return MapSet.of(parts)
 
 

@@ -1,0 +1,108 @@
+"""The descriptors the CAE is compared with, computed from the same cached backbone maps.
+
+`raw`: the whole map flattened and L2-normalised (the paper's AlexNet/VGG16 rows); `gem`, `max`, `avg`:
+global pooling of the map over H x W (C-d); `pca` / `pca_whiten`: the raw map projected onto principal
+components fitted on training-region maps only (scikit-learn's IncrementalPCA, a batch at a time, so
+memory stays bounded); `netvlad`: available only with a Pitts30k NetVLAD checkpoint.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+from sklearn.decomposition import IncrementalPCA
+
+from .io import atomic_write
+
+POOLINGS = ("gem", "max", "avg")
+
+
+def pool(maps: np.ndarray, how: str, p: float = 3.0) -> np.ndarray:
+    """(N, C, H, W) maps -> (N, C) pooled descriptors, L2-normalised. GeM clamps at 1e-6 first (Radenovic
+    et al.): the maps are taken before the ReLU, so their negative values carry no GeM response."""
+    x = torch.from_numpy(np.asarray(maps, dtype=np.float32))
+    if how == "max":
+        d = x.amax(dim=(2, 3))
+    elif how == "avg":
+        d = x.mean(dim=(2, 3))
+    elif how == "gem":
+        d = x.clamp(min=1e-6).pow(p).mean(dim=(2, 3)).pow(1.0 / p)
+    else:
+        raise ValueError(f"pooling must be one of {POOLINGS}, got {how!r}")
+    return torch.nn.functional.normalize(d, dim=1).numpy()
+
+
+def _flat_normalised(maps: np.ndarray) -> np.ndarray:
+    v = np.asarray(maps, dtype=np.float32).reshape(len(maps), -1)
+    return v / np.maximum(np.linalg.norm(v, axis=1, keepdims=True), 1e-12)
+
+
+@dataclass(frozen=True)
+class PCAModel:
+    """Principal components of L2-normalised raw maps (fitted on training maps), applied with or without
+    whitening; projections are L2-normalised again."""
+
+    mean: np.ndarray  # (D,)
+    components: np.ndarray  # (k, D)
+    explained_variance: np.ndarray  # (k,)
+
+    @property
+    def dim(self) -> int:
+        return len(self.components)
+
+    def project(self, maps: np.ndarray, whiten: bool) -> np.ndarray:
+        z = (_flat_normalised(maps) - self.mean) @ self.components.T
+        if whiten:
+            z = z / np.sqrt(self.explained_variance + 1e-9)
+        return z / np.maximum(np.linalg.norm(z, axis=1, keepdims=True), 1e-12)
+
+    def save(self, path: str | Path) -> None:
+        with atomic_write(path) as tmp:
+            with open(tmp, "wb") as fh:
+                np.savez(fh, mean=self.mean, components=self.components, explained_variance=self.explained_variance)
+
+    @classmethod
+    def load(cls, path: str | Path) -> "PCAModel":
+        with np.load(path) as z:
+            return cls(z["mean"], z["components"], z["explained_variance"])
+
+
+def fit_pca(maps, dim: int, batch: int = 512) -> PCAModel:
+    """IncrementalPCA of `maps` (a MapSet of training maps) to `dim` components, reading `batch` maps at a time.
+    `dim` is capped at the number of training maps (a PCA has no more components than samples)."""
+    n = len(maps)
+    k = min(dim, n)
+    batch = max(batch, k)
+    ipca = IncrementalPCA(n_components=k)
+    starts = list(range(0, n, batch))
+    if len(starts) > 1 and n - starts[-1] < k:  # every partial fit needs at least k samples
+        starts.pop()
+    for i, a in enumerate(starts):
+        b = n if i == len(starts) - 1 else a + batch
+        ipca.partial_fit(_flat_normalised(maps.read(np.arange(a, b)).numpy()))
+    return PCAModel(ipca.mean_.astype(np.float32), ipca.components_.astype(np.float32),
+                    ipca.explained_variance_.astype(np.float32))
+
+
+def fit_all(P, split, features_dir: str | Path, out: str | Path) -> "pd.DataFrame":
+    """The baselines stage: a PCA per cached backbone and per `evaluate.pca_dims`, fitted on the training
+    region's maps (never validation or test), saved as `<out>/<backbone>/pca-<dim>.npz`."""
+    import pandas as pd
+
+    from .evaluate import pca_path
+    from .features import open_stores
+    from .train import region_set
+
+    rows = []
+    for bp in P.features.backbones:
+        stores = open_stores(features_dir, bp, P.features, list(split.used()))
+        maps = region_set(split, stores, "train")
+        for dim in P.evaluate.pca_dims:
+            pca = fit_pca(maps, dim)
+            pca.save(pca_path(out, bp.name, dim))
+            rows.append({"backbone": bp.name, "asked": dim, "components": pca.dim, "training maps": len(maps),
+                         "input dimension": pca.components.shape[1],
+                         "variance of the first component": float(pca.explained_variance[0])})
+    return pd.DataFrame(rows)

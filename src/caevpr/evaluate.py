@@ -1,0 +1,214 @@
+"""Scoring every descriptor method on one evaluation pair: Recall@N, PR/AP, distance distributions, top-k.
+
+A `Method` names one way of describing images (raw map, pooling, PCA, a trained CAE, NetVLAD); `Context`
+holds what computing them needs (feature stores, fitted PCAs, trained CAEs). Every method is scored on the
+same queries and database, and its results are written as data files that the report stage reads.
+"""
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import torch
+
+from . import baselines, metrics, retrieval
+from .data import EvalPair
+from .features import FeatureStore
+from .io import atomic_write
+
+LETTER = {"alexnet": "A", "alexnet_matconvnet": "A", "vgg16": "V"}  # the paper's OursA / OursV; else OursE
+
+
+@dataclass(frozen=True)
+class Method:
+    """One descriptor: `kind` in raw | gem | max | avg | pca | pca_whiten | cae | netvlad, on `backbone`."""
+
+    kind: str
+    backbone: str
+    dim: int = 0
+    config: str = ""  # CAE configuration name (efficientnet_lite0_128-128-128_c1), or a PCA's requested dimension
+    available: bool = True
+    missing: str = ""  # what an unavailable method needs
+
+    @property
+    def name(self) -> str:
+        detail = self.config[len(self.backbone) + 1:] if self.kind == "cae" else self.config
+        return " ".join(x for x in (self.kind, self.backbone, detail) if x)
+
+    @property
+    def label(self) -> str:
+        """The paper's naming: OursA / OursV (OursE for EfficientNet-Lite), the backbone name for raw maps."""
+        if self.kind == "cae":
+            widths, variant = self.config.split("_")[-2:]
+            return f"Ours{LETTER.get(self.backbone, 'E')} {widths} {variant} ({self.dim}-d)"
+        names = {"raw": "raw", "gem": "GeM", "max": "max-pool", "avg": "avg-pool", "pca": "PCA",
+                 "pca_whiten": "PCA-whitened", "netvlad": "NetVLAD"}
+        return f"{self.backbone} {names[self.kind]} ({self.dim}-d)" if self.dim else f"{self.backbone} {names[self.kind]}"
+
+
+@dataclass
+class Context:
+    """What describing images needs: per backbone its stores, fitted PCAs and trained CAEs."""
+
+    stores: dict[str, dict[str, FeatureStore]]  # backbone -> store name -> store
+    pcas: dict[tuple[str, int], baselines.PCAModel] = field(default_factory=dict)  # (backbone, dim)
+    caes: dict[str, torch.nn.Module] = field(default_factory=dict)  # config name -> model
+    gem_p: float = 3.0
+    chunk: int = 1024
+
+
+def _chunked(store: FeatureStore, rows: np.ndarray, fn, chunk: int) -> np.ndarray:
+    return np.concatenate([fn(store.read(rows[a:a + chunk])) for a in range(0, len(rows), chunk)])
+
+
+def descriptors(method: Method, ctx: Context, traversal) -> retrieval.Descriptors:
+    """The method's descriptors of a traversal's images (the raw map is read from the store as needed)."""
+    store = ctx.stores[method.backbone][traversal.name]
+    rows = store.rows(traversal.images)
+    if method.kind == "raw":
+        return retrieval.RawMaps(store, rows)
+    if method.kind in baselines.POOLINGS:
+        return retrieval.InMemory(_chunked(store, rows, lambda m: baselines.pool(m, method.kind, ctx.gem_p), ctx.chunk))
+    if method.kind in ("pca", "pca_whiten"):
+        pca = ctx.pcas[(method.backbone, int(method.config))]
+        return retrieval.InMemory(_chunked(store, rows, lambda m: pca.project(m, method.kind == "pca_whiten"), ctx.chunk))
+    if method.kind == "cae":
+        model = ctx.caes[method.config]
+        return retrieval.InMemory(_chunked(store, rows, lambda m: model.describe(torch.from_numpy(m).float()).numpy(), 256))
+    raise ValueError(f"method {method.name!r} cannot be computed here")
+
+
+@dataclass
+class MethodResult:
+    """Everything measured for one method on one pair."""
+
+    method: Method
+    recall: dict[int, float]
+    pr: metrics.PRCurve
+    distances: metrics.DistanceHistograms
+    neighbours: retrieval.Neighbours  # top-k per query
+
+    def summary(self) -> dict:
+        out = {"label": self.method.label, "dim": self.method.dim, "AP": self.pr.ap,
+               "AP (recall of queries)": self.pr.ap_of_queries}
+        out.update({f"R@{n}": r for n, r in self.recall.items()})
+        out["R@100%P"] = self.pr.recall_at_full_precision()
+        out["R@100%P (recall of queries)"] = self.pr.recall_at_full_precision(of_queries=True)
+        out["distance gap"] = self.distances.gap
+        return out
+
+
+def evaluate_method(method: Method, ctx: Context, pair: EvalPair, recall_at, keep: int, bins: int) -> MethodResult:
+    db, q = descriptors(method, ctx, pair.database), descriptors(method, ctx, pair.query)
+    nn = retrieval.top_k(q, db, max(max(recall_at), keep), chunk=ctx.chunk)
+    return MethodResult(
+        method=method,
+        recall=metrics.recall_at_n(nn, pair.positives, recall_at),
+        pr=metrics.pr_curve(nn, pair.positives),
+        distances=retrieval.distance_histograms(q, db, pair.positives, bins=bins, chunk=ctx.chunk),
+        neighbours=retrieval.Neighbours(nn.index[:, :keep], nn.similarity[:, :keep]),
+    )
+
+
+def write_results(pair: EvalPair, results: list[MethodResult], unavailable: list[Method], folder: str | Path,
+                  metrics_file: str | Path) -> None:
+    """Per pair: metrics.json (all numbers), pr.csv, distances.csv, retrievals.csv; and the DVC metrics file."""
+    folder = Path(folder)
+    summary = {
+        "pair": pair.name, "label": pair.meta.get("label", pair.name), "region": pair.region,
+        "queries": pair.n_queries, "database": len(pair.database), "criterion": pair.criterion,
+        "AP convention": "AP and R@100%P: recall over correct top-1 decisions (the authors' code); "
+                         "'(recall of queries)': recall over queries with a true match",
+        "methods": {r.method.name: r.summary() for r in results},
+        "not available": {m.name: f"not available: needs {m.missing}" for m in unavailable},
+    }
+    with atomic_write(folder / "metrics.json") as tmp:
+        Path(tmp).write_text(json.dumps(summary, indent=1))
+    flat = {r.method.name: {k: round(v, 4) for k, v in r.summary().items() if k.startswith(("AP", "R@")) and "queries" not in k}
+            for r in results}
+    with atomic_write(metrics_file) as tmp:
+        Path(tmp).write_text(json.dumps(flat, indent=1))
+    pr = pd.concat([pd.DataFrame({"method": r.method.name, "precision": r.pr.precision, "recall": r.pr.recall,
+                                  "recall_of_queries": r.pr.recall_of_queries}) for r in results])
+    dist = pd.concat([pd.DataFrame({"method": r.method.name, "bin_left": r.distances.edges[:-1],
+                                    "bin_right": r.distances.edges[1:], "true": r.distances.true_counts,
+                                    "false": r.distances.false_counts}) for r in results])
+    gt = [set(p.tolist()) for p in pair.positives]
+    ret = pd.concat([pd.DataFrame({
+        "method": r.method.name,
+        "query": np.repeat(np.asarray(pair.query.images), r.neighbours.index.shape[1]),
+        "rank": np.tile(np.arange(1, r.neighbours.index.shape[1] + 1), pair.n_queries),
+        "database": np.asarray(pair.database.images)[r.neighbours.index.ravel()],
+        "similarity": r.neighbours.similarity.ravel(),
+        "correct": [int(j) in gt[i] for i, row in enumerate(r.neighbours.index) for j in row],
+    }) for r in results])
+    for df, name in ((pr, "pr.csv"), (dist, "distances.csv"), (ret, "retrievals.csv")):
+        with atomic_write(folder / name) as tmp:
+            df.to_csv(tmp, index=False, float_format="%.6g")
+
+
+def methods(P) -> tuple[list[Method], list[Method]]:
+    """(available, not available) methods from params: per cached backbone its baselines, then every CAE
+    configuration trained on it; NetVLAD only with a checkpoint (else listed as not available)."""
+    from itertools import product
+
+    from .backbones import output_shape
+    from .cae import CAE, CAEConfig
+    from .train import TrainConfig
+
+    fp, ep, tp = P.features, P.evaluate, P.train
+    out, missing = [], []
+    for bp in fp.backbones:
+        c, h, w = output_shape(bp.name, fp.height, fp.width)
+        if ep.raw:
+            out.append(Method("raw", bp.name, c * h * w))
+        out += [Method(k, bp.name, c) for k in ep.pooling]
+        out += [Method(k, bp.name, d, config=str(d)) for d in ep.pca_dims for k in ("pca", "pca_whiten")]
+        if bp.name in tp.backbones:
+            for d1, d2, d3, v in product(tp.d1, tp.d2, tp.d3, tp.variants):
+                cfg = TrainConfig(bp.name, d1, d2, d3, v)
+                dim = CAE(CAEConfig((c, h, w), d1, d2, d3, v)).dim
+                out.append(Method("cae", bp.name, dim, config=cfg.name))
+        if bp.name == "vgg16" and ep.netvlad is None:
+            missing.append(Method("netvlad", "vgg16", 4096, available=False,
+                                  missing="a Pitts30k NetVLAD checkpoint (evaluate.netvlad), e.g. OpenIBL's vgg16_netvlad"))
+    if ep.netvlad is not None:
+        missing.append(Method("netvlad", "vgg16", 4096, available=False,
+                              missing="NetVLAD aggregation, which this version does not implement yet (issue 5 note)"))
+    if not any(b.name == "vgg16" for b in fp.backbones) and ep.netvlad is None:
+        missing.append(Method("netvlad", "vgg16", 4096, available=False,
+                              missing="a Pitts30k NetVLAD checkpoint (evaluate.netvlad) and vgg16 in features.backbones"))
+    return out, missing
+
+
+def pca_path(folder: str | Path, backbone: str, dim: int) -> Path:
+    return Path(folder) / backbone / f"pca-{dim}.npz"
+
+
+def load_context(P, available: list[Method], features_dir, baselines_dir, models_dir, store_names) -> tuple[Context, list[Method]]:
+    """Open what the methods need; returns the context and the methods with their actual dimensions (a PCA
+    fitted on fewer training maps than asked has as many components as maps)."""
+    from dataclasses import replace
+
+    from .features import open_stores
+    from .train import LAST, load_model
+
+    ctx = Context(stores={}, gem_p=P.evaluate.gem_p, chunk=P.evaluate.chunk)
+    out = []
+    for m in available:
+        bp = next(b for b in P.features.backbones if b.name == m.backbone)
+        if m.backbone not in ctx.stores:
+            ctx.stores[m.backbone] = open_stores(features_dir, bp, P.features, store_names)
+        shape = next(iter(ctx.stores[m.backbone].values())).shape[1:]
+        if m.kind in ("pca", "pca_whiten"):
+            key = (m.backbone, m.dim)
+            if key not in ctx.pcas:
+                ctx.pcas[key] = baselines.PCAModel.load(pca_path(baselines_dir, m.backbone, m.dim))
+            m = replace(m, dim=ctx.pcas[key].dim)
+        elif m.kind == "cae":
+            ctx.caes[m.config] = load_model(Path(models_dir) / m.config / LAST, shape)
+        out.append(m)
+    return ctx, out

@@ -1,0 +1,201 @@
+"""The paper's tables and figures, assembled only from the results the evaluation and training stages saved.
+
+Table 2 (ablation over d1, d2, d3 and c1/c2), Table 3 (AP and Recall@N per pair and method, best in bold),
+Figure 5 (AP against descriptor dimension), Figure 6 (L2-distance distributions of true and false matches),
+Figure 7 (precision-recall curves with recall at 100% precision) and Figure 1 (queries and their retrievals).
+Every one is labelled with the dataset, backbone, weights and dimension it comes from.
+"""
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from pathlib import Path
+
+import matplotlib.pyplot as plt
+import numpy as np
+import pandas as pd
+
+from .images import read_image
+
+
+@dataclass
+class PairResults:
+    """What the evaluation stage saved for one pair."""
+
+    name: str
+    summary: dict  # metrics.json
+    pr: pd.DataFrame
+    distances: pd.DataFrame
+    retrievals: pd.DataFrame
+
+    @property
+    def label(self) -> str:
+        return self.summary["label"]
+
+
+def load(eval_dir: str | Path, pair_names: list[str]) -> dict[str, PairResults]:
+    """The saved results of the given pairs (in that order); a missing pair names the stage to run."""
+    out = {}
+    for name in pair_names:
+        folder = Path(eval_dir) / name
+        if not (folder / "metrics.json").is_file():
+            raise FileNotFoundError(f"{folder}: no evaluation results; run dvc repro (the evaluate stage of pair {name})")
+        out[name] = PairResults(
+            name=name, summary=json.loads((folder / "metrics.json").read_text()),
+            pr=pd.read_csv(folder / "pr.csv"), distances=pd.read_csv(folder / "distances.csv"),
+            retrievals=pd.read_csv(folder / "retrievals.csv"),
+        )
+    return out
+
+
+def scores(results: dict[str, PairResults]) -> pd.DataFrame:
+    """One row per (pair, method) with every saved number."""
+    rows = []
+    for r in results.values():
+        for method, m in r.summary["methods"].items():
+            rows.append({"pair": r.name, "Dataset": r.label, "method": method, **m})
+    return pd.DataFrame(rows)
+
+
+def _bold_best(df: pd.DataFrame, group: str, cols: list[str]) -> pd.DataFrame:
+    shown = df.copy()
+    for c in cols:
+        shown[c] = shown[c].map(lambda v: f"{v:.3f}")
+        best = df.groupby(group)[c].transform("max")
+        hit = np.isclose(df[c], best)
+        shown.loc[hit, c] = "**" + shown.loc[hit, c] + "**"
+    return shown
+
+
+def table3(results: dict[str, PairResults], methods: list[str] | None = None) -> tuple[pd.DataFrame, pd.DataFrame]:
+    """The paper's Table 3: AP, R@1, R@5, R@10 per pair and method. Returns (numbers, Markdown-ready copy with
+    the best value of each pair in bold). AP: recall over correct top-1 decisions (the authors' convention)."""
+    s = scores(results)
+    if methods is not None:
+        s = s[s["method"].isin(methods)]
+    cols = ["AP", "R@1", "R@5", "R@10"]
+    t = s[["Dataset", "label", *cols]].rename(columns={"label": "Method"}).reset_index(drop=True)
+    return t, _bold_best(t, "Dataset", cols)
+
+
+def not_available(results: dict[str, PairResults]) -> pd.DataFrame:
+    rows = {m: why for r in results.values() for m, why in r.summary.get("not available", {}).items()}
+    return pd.DataFrame([{"method": m, "status": why} for m, why in rows.items()])
+
+
+def table2(results: dict[str, PairResults], pair: str) -> pd.DataFrame:
+    """The paper's Table 2: the CAE configurations that ran, with d1, d2, d3, c1/c2, dimension and R@1 on `pair`."""
+    s = scores({pair: results[pair]})
+    s = s[s["method"].str.startswith("cae ")]
+    rows = []
+    for _, r in s.iterrows():
+        backbone, widths, variant = r["method"].split(" ")[1], *r["method"].split(" ")[2].rsplit("_", 1)
+        d1, d2, d3 = (int(x) for x in widths.split("-"))
+        rows.append({"Method": r["label"].split(" ")[0], "backbone": backbone, "d1": d1, "d2": d2, "d3": d3,
+                     "c1": "✓" if variant == "c1" else "×", "c2": "✓" if variant.startswith("c2") else "×",
+                     "variant": variant, "Output dimension": r["dim"], "R@1": round(r["R@1"], 3)})
+    return pd.DataFrame(rows).sort_values(["backbone", "variant", "d1", "d2", "d3"]).reset_index(drop=True)
+
+
+def figure5(results: dict[str, PairResults], title: str) -> plt.Figure:
+    """AP against descriptor dimension: one line per backbone's CAE sweep, baselines as flat lines."""
+    s = scores(results)
+    fig, axes = plt.subplots(1, len(results), figsize=(4.2 * len(results), 3.6), squeeze=False, sharey=True)
+    for ax, (name, r) in zip(axes[0], results.items()):
+        here = s[s["pair"] == name]
+        cae = here[here["method"].str.startswith("cae ")].copy()
+        cae["backbone"] = cae["method"].str.split(" ").str[1]
+        cae["variant"] = cae["method"].str.rsplit("_", n=1).str[1]
+        for (b, v), g in cae.groupby(["backbone", "variant"]):
+            g = g.sort_values("dim")
+            ax.plot(g["dim"], g["AP"], marker="o", label=f"{g['label'].iloc[0].split(' ')[0]} {v} ({b})")
+        for _, row in here[~here["method"].str.startswith("cae ")].iterrows():
+            ax.axhline(row["AP"], ls="--", lw=0.9, c=f"C{2 + _ % 7}", label=row["label"])
+        ax.set_xscale("log", base=2)
+        ax.set_xlabel("descriptor dimension")
+        ax.set_title(r.label, fontsize=9)
+        ax.set_ylim(0, 1.02)
+    axes[0, 0].set_ylabel("AP")
+    handles, labels = axes[0, 0].get_legend_handles_labels()
+    fig.legend(handles, labels, loc="lower center", ncol=3, fontsize=7, bbox_to_anchor=(0.5, -0.02 - 0.035 * (len(labels) // 3)))
+    fig.suptitle(title, fontsize=10)
+    fig.tight_layout()
+    return fig
+
+
+def figure6(results: dict[str, PairResults], methods: list[str], title: str) -> plt.Figure:
+    """L2-distance distributions of all true and all false query-database pairs, with their means marked."""
+    fig, axes = plt.subplots(len(methods), len(results), figsize=(3.6 * len(results), 2.4 * len(methods)),
+                             squeeze=False, sharex=True)
+    for j, (name, r) in enumerate(results.items()):
+        for i, method in enumerate(methods):
+            ax = axes[i, j]
+            d = r.distances[r.distances["method"] == method]
+            m = r.summary["methods"].get(method)
+            if d.empty or m is None:
+                ax.axis("off")
+                continue
+            centres = (d["bin_left"] + d["bin_right"]) / 2
+            width = float(d["bin_right"].iloc[0] - d["bin_left"].iloc[0])
+            for col, colour in (("true", "tab:green"), ("false", "tab:red")):
+                share = d[col] / max(d[col].sum(), 1)
+                ax.bar(centres, share, width=width, color=colour, alpha=0.55, label=f"{col} matches")
+                mean = float((centres * d[col]).sum() / max(d[col].sum(), 1))
+                ax.axvline(mean, color=colour, lw=1.2)
+            ax.set_title(f"{m['label']}\n{r.label}: gap of means {m['distance gap']:.3f}", fontsize=8)
+            ax.set_yticks([])
+    for ax in axes[-1]:
+        ax.set_xlabel("L2 distance")
+    axes[0, 0].legend(fontsize=7)
+    fig.suptitle(title, fontsize=10)
+    fig.tight_layout()
+    return fig
+
+
+def figure7(results: dict[str, PairResults], methods: list[str], title: str) -> plt.Figure:
+    """Precision-recall curves of the top-1 decisions (recall over correct decisions), with the recall at
+    100% precision marked on each curve."""
+    fig, axes = plt.subplots(1, len(results), figsize=(4.2 * len(results), 3.8), squeeze=False, sharey=True)
+    for ax, (name, r) in zip(axes[0], results.items()):
+        for k, method in enumerate(methods):
+            d = r.pr[r.pr["method"] == method]
+            m = r.summary["methods"].get(method)
+            if d.empty or m is None:
+                continue
+            ax.plot(d["recall"], d["precision"], c=f"C{k}", label=f"{m['label']}: AP {m['AP']:.3f}")
+            ax.plot([m["R@100%P"]], [1.0], marker="*", ms=9, c=f"C{k}")
+        ax.set_xlabel("recall (of correct top-1 decisions)")
+        ax.set_title(f"{r.label} (star: recall at 100% precision)", fontsize=8)
+        ax.set_xlim(0, 1.02)
+        ax.set_ylim(0, 1.05)
+        ax.legend(fontsize=6, loc="lower left")
+    axes[0, 0].set_ylabel("precision")
+    fig.suptitle(title, fontsize=10)
+    fig.tight_layout()
+    return fig
+
+
+def figure1(r: PairResults, method: str, image_format: dict[str, str], n: int, title: str) -> plt.Figure:
+    """Queries (left) and their top retrievals by `method`, green when correct, red when not."""
+    ret = r.retrievals[r.retrievals["method"] == method]
+    queries = list(dict.fromkeys(ret["query"]))
+    picks = [queries[int(i)] for i in np.linspace(0, len(queries) - 1, min(n, len(queries)))]
+    k = int(ret["rank"].max())
+    fig, axes = plt.subplots(len(picks), k + 1, figsize=(2.2 * (k + 1), 1.8 * len(picks)), squeeze=False)
+    for i, q in enumerate(picks):
+        axes[i, 0].imshow(read_image(q, image_format["query"]))
+        axes[i, 0].set_title("query", fontsize=8)
+        for _, row in ret[ret["query"] == q].sort_values("rank").iterrows():
+            ax = axes[i, int(row["rank"])]
+            ax.imshow(read_image(row["database"], image_format["database"]))
+            colour = "tab:green" if row["correct"] else "tab:red"
+            for side in ax.spines.values():
+                side.set_edgecolor(colour)
+                side.set_linewidth(3)
+            ax.set_title(f"#{int(row['rank'])} cos {row['similarity']:.2f}", fontsize=7, color=colour)
+        for ax in axes[i]:
+            ax.set_xticks([])
+            ax.set_yticks([])
+    fig.suptitle(title, fontsize=10)
+    fig.tight_layout()
+    return fig

@@ -1,0 +1,77 @@
+"""Baselines, per-pair evaluation and the report, on a tiny synthetic world (see test_train)."""
+import json
+
+import matplotlib
+import numpy as np
+import pytest
+import torch
+from sklearn.decomposition import PCA
+
+from caevpr import baselines as BL
+from caevpr import evaluate as E
+from caevpr import report as RP
+from caevpr import train as T
+from test_train import CFG, _params, _run, _world
+
+
+def test_pooling_by_hand():
+    maps = np.zeros((1, 2, 2, 2), dtype=np.float32)
+    maps[0, 0] = [[1, 3], [0, 0]]  # channel 0
+    maps[0, 1] = [[-1, -1], [-1, -1]]  # channel 1: all negative
+    assert np.allclose(BL.pool(maps, "max"), np.array([[3.0, -1.0]]) / np.sqrt(10))
+    assert np.allclose(BL.pool(maps, "avg"), np.array([[1.0, -1.0]]) / np.sqrt(2))
+    gem = BL.pool(maps, "gem", p=3.0)  # negative values clamp to ~0 in GeM
+    assert gem[0, 0] == pytest.approx(1.0, abs=1e-6) and abs(gem[0, 1]) < 1e-5
+    with pytest.raises(ValueError, match="pooling"):
+        BL.pool(maps, "median")
+
+
+def test_incremental_pca_matches_scikit_learn_pca(tmp_path):
+    split, stores = _world(tmp_path)
+    maps = T.region_set(split, stores, "train")
+    pca = BL.fit_pca(maps, 5, batch=16)
+    flat = maps.read(np.arange(len(maps))).numpy().reshape(len(maps), -1)
+    flat /= np.linalg.norm(flat, axis=1, keepdims=True)
+    ref = PCA(n_components=5).fit(flat)
+    np.testing.assert_allclose(pca.explained_variance, ref.explained_variance_, rtol=0.05)
+    np.testing.assert_allclose(pca.components @ pca.components.T, np.eye(5), atol=1e-4)
+    assert BL.fit_pca(maps, 500).dim == len(maps)  # no more components than training maps
+    z = pca.project(flat.reshape(len(maps), *maps.shape), whiten=True)
+    np.testing.assert_allclose(np.linalg.norm(z, axis=1), 1.0, rtol=1e-5)
+    pca.save(tmp_path / "p.npz")
+    np.testing.assert_array_equal(BL.PCAModel.load(tmp_path / "p.npz").components, pca.components)
+
+
+def test_evaluation_and_report_from_saved_results(tmp_path):
+    _run(tmp_path, "model", _params(epochs=2))
+    split, stores = _world(tmp_path / "again")
+    pair = split.pair("day", "night", "test")
+    ctx = E.Context(stores={"synthetic": stores})
+    ctx.pcas[("synthetic", 4)] = BL.fit_pca(T.region_set(split, stores, "train"), 4)
+    ctx.caes[CFG.name] = T.load_model(tmp_path / "model" / T.LAST, stores["day"].shape[1:])
+    methods = [E.Method("raw", "synthetic", 8 * 16 * 12), E.Method("gem", "synthetic", 8),
+               E.Method("pca_whiten", "synthetic", 4, config="4"), E.Method("cae", "synthetic", 4, config=CFG.name)]
+    results = [E.evaluate_method(m, ctx, pair, (1, 5, 10), keep=3, bins=20) for m in methods]
+    raw = results[0]
+    assert raw.recall[1] > 0.9  # the synthetic places are easy for the raw map
+    assert raw.distances.true_counts.sum() == sum(len(p) for p in pair.positives)
+    assert raw.distances.true_counts.sum() + raw.distances.false_counts.sum() == pair.n_queries * len(pair.database)
+    missing = [E.Method("netvlad", "vgg16", 4096, available=False, missing="a checkpoint")]
+    E.write_results(pair, results, missing, tmp_path / "eval" / pair.name, tmp_path / "metrics.json")
+    flat = json.loads((tmp_path / "metrics.json").read_text())
+    assert flat["raw synthetic"]["R@1"] == pytest.approx(round(raw.recall[1], 4))
+
+    loaded = RP.load(tmp_path / "eval", [pair.name])
+    t3, t3_md = RP.table3(loaded)
+    assert list(t3.columns) == ["Dataset", "Method", "AP", "R@1", "R@5", "R@10"] and len(t3) == 4
+    best = t3["R@1"].max()
+    assert any(f"**{best:.3f}**" in v for v in t3_md["R@1"])
+    assert RP.not_available(loaded)["status"].str.contains("not available: needs a checkpoint").all()
+    t2 = RP.table2(loaded, pair.name)
+    assert t2[["d1", "d2", "d3", "variant"]].iloc[0].tolist() == [4, 4, 4, "c1"]
+    matplotlib.use("Agg", force=True)  # tests only: notebooks keep their inline backend
+    for fig in (RP.figure5(loaded, "t"), RP.figure6(loaded, [m.name for m in methods], "t"),
+                RP.figure7(loaded, [m.name for m in methods], "t")):
+        assert fig.axes
+    with pytest.raises(FileNotFoundError, match="run dvc repro"):
+        RP.load(tmp_path / "eval", ["nope"])
