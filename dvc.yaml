@@ -118,13 +118,16 @@ stages:
           cache: false
       - reports/03_train_${item.backbone}_${item.d1}-${item.d2}-${item.d3}_${item.variant}.html:
           cache: false
-      - reports/figures/train_${item.backbone}_${item.d1}-${item.d2}-${item.d3}_${item.variant}.png:
-          cache: false
       - reports/figures/train_${item.backbone}_${item.d1}-${item.d2}-${item.d3}_${item.variant}.pdf:
           cache: false
-      - reports/train/${item.backbone}_${item.d1}-${item.d2}-${item.d3}_${item.variant}.csv:
-          cache: false
       - reports/metrics/train_${item.backbone}_${item.d1}-${item.d2}-${item.d3}_${item.variant}.json:
+          cache: false
+    plots:                        # dvc plots show: the curves figure, and validation loss per epoch
+      - reports/figures/train_${item.backbone}_${item.d1}-${item.d2}-${item.d3}_${item.variant}.png:
+          cache: false
+      - reports/train/${item.backbone}_${item.d1}-${item.d2}-${item.d3}_${item.variant}.csv:
+          x: epoch
+          y: val_loss
           cache: false
 
   baselines:
@@ -190,6 +193,15 @@ stages:
       metrics:
         - reports/metrics/eval_${item.database}__${item.query}.json:
             cache: false
+      plots:                      # one line per method file (dvc plots show)
+        - reports/plots/${item.database}__${item.query}/pr:
+            x: recall
+            y: precision
+            cache: false
+        - reports/plots/${item.database}__${item.query}/distances:
+            x: distance
+            y: share
+            cache: false
 
   report:
     cmd: python -m caevpr.notebook notebooks/06_report.ipynb
@@ -204,6 +216,7 @@ stages:
       - src/caevpr/split.py
       - data/split
       - reports/eval
+      - reports/plots
       - reports/metrics
       - reports/tables/table1_datasets.md
     params:
@@ -249,14 +262,3 @@ plots:
   - reports/figures/fig6_distance_distributions.png
   - reports/figures/fig7_precision_recall.png
   - reports/figures/fig1_examples.png
-  - training loss:
-      template: linear
-      x: epoch
-      y:
-        reports/train: [train_loss, val_loss]
-  - validation recall:
-      template: linear
-      x: epoch
-      y:
-        reports/train: [val_r1, val_r5]
-  - reports/figures/fig4_route_split.png

@@ -60,7 +60,7 @@ train:                       # one CAE per combination of the lists below (a DVC
   d2: [128]
   d3: [32, 128]              # descriptor = d3 x 4 x 8: 1024-d and the paper's 4096-d
   variants: [c1]             # c1 = the paper's; c2 = Table 2's 3x3 stride-1 encoder
-  epochs: 12                 # the demo's validation recall levels off after ~250 updates (reports/figures/train_*.png)
+  epochs: 20                 # the paper: 50 (on ~24k maps); see reports/figures/train_*.png for the demo's curve
   batch_size: 32             # the paper: 128; 32 gives the small demo 4x the updates per epoch (see README)
   lr: 0.001                  # Adam (the paper)
   seed: 43                   # the authors' code

@@ -57,11 +57,15 @@ def test_evaluation_and_report_from_saved_results(tmp_path):
     assert raw.distances.true_counts.sum() == sum(len(p) for p in pair.positives)
     assert raw.distances.true_counts.sum() + raw.distances.false_counts.sum() == pair.n_queries * len(pair.database)
     missing = [E.Method("netvlad", "vgg16", 4096, available=False, missing="a checkpoint")]
-    E.write_results(pair, results, missing, tmp_path / "eval" / pair.name, tmp_path / "metrics.json")
+    E.write_results(pair, results, missing, tmp_path / "eval" / pair.name, tmp_path / "plots" / pair.name,
+                    tmp_path / "metrics.json")
+    assert (tmp_path / "plots" / pair.name / "pr" / "raw_synthetic.csv").is_file()
+    assert (tmp_path / "plots" / pair.name / "distances" / "gem_synthetic__false.csv").is_file()
     flat = json.loads((tmp_path / "metrics.json").read_text())
     assert flat["raw synthetic"]["R@1"] == pytest.approx(round(raw.recall[1], 4))
 
-    loaded = RP.load(tmp_path / "eval", [pair.name])
+    loaded = RP.load(tmp_path / "eval", tmp_path / "plots", [pair.name])
+    assert loaded[pair.name].distances.groupby("method")["true"].sum()["raw synthetic"] == raw.distances.true_counts.sum()
     t3, t3_md = RP.table3(loaded)
     assert list(t3.columns) == ["Dataset", "Method", "AP", "R@1", "R@5", "R@10"] and len(t3) == 4
     best = t3["R@1"].max()
@@ -74,4 +78,4 @@ def test_evaluation_and_report_from_saved_results(tmp_path):
                 RP.figure7(loaded, [m.name for m in methods], "t")):
         assert fig.axes
     with pytest.raises(FileNotFoundError, match="run dvc repro"):
-        RP.load(tmp_path / "eval", ["nope"])
+        RP.load(tmp_path / "eval", tmp_path / "plots", ["nope"])

@@ -5,6 +5,7 @@ import pytest
 import yaml
 
 from caevpr import params
+from caevpr.params import ParamsError, parse
 from conftest import ROOT
 
 
@@ -70,3 +71,33 @@ def test_demo_route_must_fit_the_town(raw):
 def test_missing_file(tmp_path):
     with pytest.raises(params.ParamsError, match="not found"):
         params.load(tmp_path / "params.yaml")
+
+
+def test_cae_widths_must_be_positive_and_unique(raw):
+    raw["train"]["d3"] = [0, 128]
+    with pytest.raises(ParamsError, match=r"train\.d3 = \[0, 128\]: .*at least 1"):
+        parse(raw)
+    raw["train"]["d3"] = [32, 128, 32]
+    with pytest.raises(ParamsError, match=r"train\.d3 lists \[32\] more than once"):
+        parse(raw)
+
+
+def test_resolution_too_small_for_the_cae_says_what_is_needed(raw):
+    raw["features"].update(height=224, width=320)  # EfficientNet-Lite0: a 14x20 map
+    with pytest.raises(ParamsError, match=r"224x320 gives efficientnet_lite0 a 14x20 map.*at least 16x10"):
+        parse(raw)
+
+
+def test_unknown_backbone_and_uncached_training_backbone(raw):
+    raw["features"]["backbones"] = [{"name": "resnet50"}]
+    with pytest.raises(ParamsError, match=r"features\.backbones\.0\.name = 'resnet50'.*'vgg16'"):
+        parse(raw)
+    raw["features"]["backbones"] = [{"name": "vgg16", "weights": "random"}]
+    with pytest.raises(ParamsError, match=r"train\.backbones names 'efficientnet_lite0', which is not in features\.backbones"):
+        parse(raw)
+
+
+def test_report_pair_must_be_a_configured_pair(raw):
+    raw["report"]["ablation_pair"] = "night__sun"
+    with pytest.raises(ParamsError, match=r"report\.ablation_pair='night__sun' is not a pair"):
+        parse(raw)

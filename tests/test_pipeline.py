@@ -6,6 +6,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pandas as pd
 import pytest
 import yaml
 
@@ -39,7 +40,7 @@ def repo(tmp_path_factory):
     return dst
 
 
-STAGES = ("demo", "split", "features", "train@efficientnet_lite0-8-8-4-c1")
+STAGES = ("demo", "split", "features", "train@efficientnet_lite0-8-8-4-c1", "baselines", "evaluate@0", "evaluate@3", "report")
 STORE = "data/features/efficientnet_lite0-256x192"
 CONFIG = "efficientnet_lite0_8-8-4_c1"
 
@@ -53,14 +54,26 @@ def test_repro_runs_every_stage_then_is_a_no_op(repo):
               "reports/tables/table1_datasets.md", "data/split/split.csv", "data/split/pairs.json",
               "reports/02_features.html", f"{STORE}/night/maps.npy", f"{STORE}/night/index.json",
               f"reports/03_train_{CONFIG}.html", f"reports/figures/train_{CONFIG}.png", f"reports/train/{CONFIG}.csv",
-              f"data/models/{CONFIG}/last.pt", f"data/models/{CONFIG}/best.pt"):
+              f"data/models/{CONFIG}/last.pt", f"data/models/{CONFIG}/best.pt",
+              "data/baselines/efficientnet_lite0/pca-256.npz", "reports/eval/night__snow/metrics.json",
+              "reports/plots/night__snow/pr/raw_efficientnet_lite0.csv", "reports/metrics/eval_night__snow.json", "reports/06_report.html",
+              "reports/tables/table2_ablation.md", "reports/tables/table3_results.md",
+              *[f"reports/figures/{f}.{ext}" for f in ("fig1_examples", "fig5_ap_vs_dimension",
+                                                       "fig6_distance_distributions", "fig7_precision_recall")
+                for ext in ("png", "pdf")]):
         assert (repo / f).is_file(), f
     assert "dbNight vs. qSnow" in (repo / "reports/tables/table1_datasets.md").read_text()
     assert json.loads((repo / STORE / "snow/index.json").read_text())["shape"][1:] == [112, 16, 12]
     summary = json.loads((repo / f"reports/metrics/train_{CONFIG}.json").read_text())
     assert summary["epochs"] == 2 and summary["dim"] == 4 * 1 * 1 and 0 <= summary["val_r1"] <= 1
     shown = _dvc(repo, "metrics", "show")
-    assert f"train_{CONFIG}.json" in shown and "val_r1" in shown
+    assert f"train_{CONFIG}.json" in shown and "val_r1" in shown and "eval_night__snow.json" in shown
+    scores = json.loads((repo / "reports/eval/night__snow/metrics.json").read_text())
+    assert {"raw efficientnet_lite0", "gem efficientnet_lite0", "pca_whiten efficientnet_lite0 256",
+            f"cae efficientnet_lite0 8-8-4_c1"} <= set(scores["methods"])
+    assert all(0 <= m["R@1"] <= m["R@5"] <= m["R@10"] <= 1 for m in scores["methods"].values())
+    assert "not available: needs a Pitts30k NetVLAD checkpoint" in json.dumps(scores["not available"])
+    assert "OursE 8-8-4 c1 (4-d)" in (repo / "reports/tables/table3_results.md").read_text()
     again = _dvc(repo, "repro")
     assert "Running stage" not in again and "up to date" in again
 
@@ -79,8 +92,10 @@ def test_adding_a_dimension_trains_only_that_configuration(repo):
     p["train"]["d3"] = [4, 6]
     (repo / "params.yaml").write_text(yaml.safe_dump(p, sort_keys=False))
     log = _dvc(repo, "repro")
-    assert "Running stage 'train@efficientnet_lite0-8-8-6-c1'" in log
+    assert "Running stage 'train@efficientnet_lite0-8-8-6-c1'" in log and "Running stage 'report'" in log
     assert "Running stage 'train@efficientnet_lite0-8-8-4-c1'" not in log and "Running stage 'features'" not in log
+    assert "OursE 8-8-6 c1 (6-d)" in (repo / "reports/tables/table3_results.md").read_text()
+    assert len(pd.read_csv(repo / "reports/tables/table2_ablation.csv")) == 2
 
 
 def test_adding_a_backbone_computes_only_its_stores(repo):

@@ -142,3 +142,12 @@ def test_other_settings_do_not_resume_a_checkpoint(tmp_path, capsys):
 def test_nan_loss_stops_naming_the_configuration_and_epoch(tmp_path):
     with pytest.raises(T.TrainingDiverged, match=r"synthetic_4-4-4_c1: training loss became nan at epoch 1"):
         _run(tmp_path, "nan", _params(), corrupt=True)
+
+
+def test_jittered_copies_join_the_training_set_only(tmp_path):
+    split, stores = _world(tmp_path)
+    day = stores["day"]
+    stores["day~jitter1"] = _store(tmp_path / "features" / "day~jitter1", day.read(np.arange(N)).astype(np.float32) + 0.1,
+                                   list(day.images))
+    assert len(T.region_set(split, stores, "train")) == 48 + 24
+    assert len(T.region_set(split, stores, "val")) == 8

@@ -69,9 +69,11 @@ class PCAModel:
             return cls(z["mean"], z["components"], z["explained_variance"])
 
 
-def fit_pca(maps, dim: int, batch: int = 512) -> PCAModel:
-    """IncrementalPCA of `maps` (a MapSet of training maps) to `dim` components, reading `batch` maps at a time.
-    `dim` is capped at the number of training maps (a PCA has no more components than samples)."""
+def fit_pca(maps, dim: int, batch: int = 512, transform=None) -> PCAModel:
+    """IncrementalPCA of `maps` (a MapSet of training maps) to `dim` components, reading `batch` maps at a time,
+    each batch first turned into descriptors by `transform` if given (e.g. NetVLAD). `dim` is capped at the
+    number of training maps (a PCA has no more components than samples)."""
+    transform = transform or (lambda m: m)
     n = len(maps)
     k = min(dim, n)
     batch = max(batch, k)
@@ -81,7 +83,7 @@ def fit_pca(maps, dim: int, batch: int = 512) -> PCAModel:
         starts.pop()
     for i, a in enumerate(starts):
         b = n if i == len(starts) - 1 else a + batch
-        ipca.partial_fit(_flat_normalised(maps.read(np.arange(a, b)).numpy()))
+        ipca.partial_fit(_flat_normalised(transform(maps.read(np.arange(a, b)).numpy())))
     return PCAModel(ipca.mean_.astype(np.float32), ipca.components_.astype(np.float32),
                     ipca.explained_variance_.astype(np.float32))
 
@@ -91,18 +93,25 @@ def fit_all(P, split, features_dir: str | Path, out: str | Path) -> "pd.DataFram
     region's maps (never validation or test), saved as `<out>/<backbone>/pca-<dim>.npz`."""
     import pandas as pd
 
-    from .evaluate import pca_path
+    from .evaluate import NETVLAD_DIM, methods, pca_path
     from .features import open_stores
     from .train import region_set
 
     rows = []
+    with_netvlad = any(m.kind == "netvlad" for m in methods(P)[0])
     for bp in P.features.backbones:
         stores = open_stores(features_dir, bp, P.features, list(split.used()))
         maps = region_set(split, stores, "train")
-        for dim in P.evaluate.pca_dims:
-            pca = fit_pca(maps, dim)
-            pca.save(pca_path(out, bp.name, dim))
-            rows.append({"backbone": bp.name, "asked": dim, "components": pca.dim, "training maps": len(maps),
+        fits = [(dim, f"pca-{dim}", None) for dim in P.evaluate.pca_dims]
+        if with_netvlad and bp.name == "vgg16":
+            from .netvlad import load_netvlad
+
+            layer = load_netvlad(P.evaluate.netvlad)
+            fits.append((NETVLAD_DIM, f"netvlad-pca-{NETVLAD_DIM}", lambda m: layer(torch.from_numpy(m).float()).numpy()))
+        for dim, name, transform in fits:
+            pca = fit_pca(maps, dim, transform=transform)
+            pca.save(pca_path(out, bp.name, name))
+            rows.append({"backbone": bp.name, "fit": name, "asked": dim, "components": pca.dim, "training maps": len(maps),
                          "input dimension": pca.components.shape[1],
                          "variance of the first component": float(pca.explained_variance[0])})
     return pd.DataFrame(rows)

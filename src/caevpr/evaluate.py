@@ -19,6 +19,7 @@ from .data import EvalPair
 from .features import FeatureStore
 from .io import atomic_write
 
+NETVLAD_DIM = 4096  # the paper's NetVLAD row: PCA-whitened to 4096-d
 LETTER = {"alexnet": "A", "alexnet_matconvnet": "A", "vgg16": "V"}  # the paper's OursA / OursV; else OursE
 
 
@@ -56,6 +57,7 @@ class Context:
     stores: dict[str, dict[str, FeatureStore]]  # backbone -> store name -> store
     pcas: dict[tuple[str, int], baselines.PCAModel] = field(default_factory=dict)  # (backbone, dim)
     caes: dict[str, torch.nn.Module] = field(default_factory=dict)  # config name -> model
+    netvlad: torch.nn.Module | None = None
     gem_p: float = 3.0
     chunk: int = 1024
 
@@ -78,6 +80,10 @@ def descriptors(method: Method, ctx: Context, traversal) -> retrieval.Descriptor
     if method.kind == "cae":
         model = ctx.caes[method.config]
         return retrieval.InMemory(_chunked(store, rows, lambda m: model.describe(torch.from_numpy(m).float()).numpy(), 256))
+    if method.kind == "netvlad":
+        pca = ctx.pcas[("vgg16", "netvlad")]
+        return retrieval.InMemory(_chunked(
+            store, rows, lambda m: pca.project(ctx.netvlad(torch.from_numpy(m).float()).numpy(), whiten=True), 64))
     raise ValueError(f"method {method.name!r} cannot be computed here")
 
 
@@ -113,10 +119,17 @@ def evaluate_method(method: Method, ctx: Context, pair: EvalPair, recall_at, kee
     )
 
 
+def slug(method_name: str) -> str:
+    """A file name for a method, e.g. `cae_efficientnet_lite0_128-128-128_c1`."""
+    return method_name.replace(" ", "_")
+
+
 def write_results(pair: EvalPair, results: list[MethodResult], unavailable: list[Method], folder: str | Path,
-                  metrics_file: str | Path) -> None:
-    """Per pair: metrics.json (all numbers), pr.csv, distances.csv, retrievals.csv; and the DVC metrics file."""
-    folder = Path(folder)
+                  plots_folder: str | Path, metrics_file: str | Path) -> None:
+    """Per pair: `folder`/metrics.json (every number) and retrievals.csv (top-k per query); `plots_folder`/
+    pr/<method>.csv and distances/<method>__{true,false}.csv (DVC plots: one line per file); and the flat
+    DVC metrics file."""
+    folder, plots_folder = Path(folder), Path(plots_folder)
     summary = {
         "pair": pair.name, "label": pair.meta.get("label", pair.name), "region": pair.region,
         "queries": pair.n_queries, "database": len(pair.database), "criterion": pair.criterion,
@@ -131,13 +144,16 @@ def write_results(pair: EvalPair, results: list[MethodResult], unavailable: list
             for r in results}
     with atomic_write(metrics_file) as tmp:
         Path(tmp).write_text(json.dumps(flat, indent=1))
-    pr = pd.concat([pd.DataFrame({"method": r.method.name, "precision": r.pr.precision, "recall": r.pr.recall,
-                                  "recall_of_queries": r.pr.recall_of_queries}) for r in results])
-    dist = pd.concat([pd.DataFrame({"method": r.method.name, "bin_left": r.distances.edges[:-1],
-                                    "bin_right": r.distances.edges[1:], "true": r.distances.true_counts,
-                                    "false": r.distances.false_counts}) for r in results])
+    tables = {}
+    for r in results:
+        tables[plots_folder / "pr" / f"{slug(r.method.name)}.csv"] = pd.DataFrame(
+            {"recall": r.pr.recall, "precision": r.pr.precision, "recall_of_queries": r.pr.recall_of_queries})
+        centres = (r.distances.edges[:-1] + r.distances.edges[1:]) / 2
+        for kind, counts in (("true", r.distances.true_counts), ("false", r.distances.false_counts)):
+            tables[plots_folder / "distances" / f"{slug(r.method.name)}__{kind}.csv"] = pd.DataFrame(
+                {"distance": centres, "share": counts / max(counts.sum(), 1), "count": counts})
     gt = [set(p.tolist()) for p in pair.positives]
-    ret = pd.concat([pd.DataFrame({
+    tables[folder / "retrievals.csv"] = pd.concat([pd.DataFrame({
         "method": r.method.name,
         "query": np.repeat(np.asarray(pair.query.images), r.neighbours.index.shape[1]),
         "rank": np.tile(np.arange(1, r.neighbours.index.shape[1] + 1), pair.n_queries),
@@ -145,8 +161,8 @@ def write_results(pair: EvalPair, results: list[MethodResult], unavailable: list
         "similarity": r.neighbours.similarity.ravel(),
         "correct": [int(j) in gt[i] for i, row in enumerate(r.neighbours.index) for j in row],
     }) for r in results])
-    for df, name in ((pr, "pr.csv"), (dist, "distances.csv"), (ret, "retrievals.csv")):
-        with atomic_write(folder / name) as tmp:
+    for path, df in tables.items():
+        with atomic_write(path) as tmp:
             df.to_csv(tmp, index=False, float_format="%.6g")
 
 
@@ -172,20 +188,21 @@ def methods(P) -> tuple[list[Method], list[Method]]:
                 cfg = TrainConfig(bp.name, d1, d2, d3, v)
                 dim = CAE(CAEConfig((c, h, w), d1, d2, d3, v)).dim
                 out.append(Method("cae", bp.name, dim, config=cfg.name))
-        if bp.name == "vgg16" and ep.netvlad is None:
-            missing.append(Method("netvlad", "vgg16", 4096, available=False,
-                                  missing="a Pitts30k NetVLAD checkpoint (evaluate.netvlad), e.g. OpenIBL's vgg16_netvlad"))
-    if ep.netvlad is not None:
-        missing.append(Method("netvlad", "vgg16", 4096, available=False,
-                              missing="NetVLAD aggregation, which this version does not implement yet (issue 5 note)"))
-    if not any(b.name == "vgg16" for b in fp.backbones) and ep.netvlad is None:
-        missing.append(Method("netvlad", "vgg16", 4096, available=False,
-                              missing="a Pitts30k NetVLAD checkpoint (evaluate.netvlad) and vgg16 in features.backbones"))
+    vgg = next((b for b in fp.backbones if b.name == "vgg16"), None)
+    if ep.netvlad is None:
+        missing.append(Method("netvlad", "vgg16", NETVLAD_DIM, available=False,
+                              missing="a Pitts30k NetVLAD checkpoint (evaluate.netvlad), e.g. OpenIBL's vgg16_netvlad"))
+    elif vgg is None or vgg.weights != ep.netvlad:
+        missing.append(Method("netvlad", "vgg16", NETVLAD_DIM, available=False,
+                              missing=f"vgg16 in features.backbones with weights: {ep.netvlad} (NetVLAD's own backbone)"))
+    else:
+        out.append(Method("netvlad", "vgg16", NETVLAD_DIM, config=str(NETVLAD_DIM)))
     return out, missing
 
 
-def pca_path(folder: str | Path, backbone: str, dim: int) -> Path:
-    return Path(folder) / backbone / f"pca-{dim}.npz"
+def pca_path(folder: str | Path, backbone: str, name: str) -> Path:
+    """Where the baselines stage keeps a fitted PCA: `<folder>/<backbone>/<name>.npz` (name: pca-<dim>)."""
+    return Path(folder) / backbone / f"{name}.npz"
 
 
 def load_context(P, available: list[Method], features_dir, baselines_dir, models_dir, store_names) -> tuple[Context, list[Method]]:
@@ -206,8 +223,14 @@ def load_context(P, available: list[Method], features_dir, baselines_dir, models
         if m.kind in ("pca", "pca_whiten"):
             key = (m.backbone, m.dim)
             if key not in ctx.pcas:
-                ctx.pcas[key] = baselines.PCAModel.load(pca_path(baselines_dir, m.backbone, m.dim))
+                ctx.pcas[key] = baselines.PCAModel.load(pca_path(baselines_dir, m.backbone, f"pca-{m.dim}"))
             m = replace(m, dim=ctx.pcas[key].dim)
+        elif m.kind == "netvlad":
+            from .netvlad import load_netvlad
+
+            ctx.netvlad = load_netvlad(P.evaluate.netvlad)
+            ctx.pcas[("vgg16", "netvlad")] = baselines.PCAModel.load(pca_path(baselines_dir, "vgg16", f"netvlad-pca-{m.dim}"))
+            m = replace(m, dim=ctx.pcas[("vgg16", "netvlad")].dim)
         elif m.kind == "cae":
             ctx.caes[m.config] = load_model(Path(models_dir) / m.config / LAST, shape)
         out.append(m)

@@ -338,9 +338,11 @@ def build(features_params, split, root: str | Path) -> "pd.DataFrame":
     from .backbones import load_backbone
 
     fp, rows, keep = features_params, [], []
-    jobs = [(name, trav, 0) for name, trav in split.used().items()]
-    jobs += [(f"{name}{JITTER}{k}", split.in_region(name, "train"), k)
-             for k in range(1, fp.jitter_copies + 1) for name in split.used()]
+    used = split.used()
+    jobs = []
+    for name in store_names(split, fp.jitter_copies):
+        base, _, k = name.partition(JITTER)
+        jobs.append((name, used[name], 0) if not k else (name, split.in_region(base, "train"), int(k)))
     for bp in fp.backbones:
         backbone = load_backbone(bp.name, bp.weights, bp.preprocess)
         for name, trav, jitter in jobs:
@@ -365,13 +367,17 @@ def build(features_params, split, root: str | Path) -> "pd.DataFrame":
     return pd.DataFrame(rows)
 
 
-def open_stores(root: str | Path, backbone_params, features_params, names, jitter: bool = False) -> dict[str, FeatureStore]:
-    """The complete stores of one backbone configuration for traversals `names`, with their
-    `features.jitter_copies` jittered training copies (named `<traversal>~jitter<k>`) when `jitter`."""
+def store_names(split, jitter_copies: int = 0) -> list[str]:
+    """The stores the features stage makes for a split: one per traversal in use, then the k-th jittered
+    copy of each traversal's training images (`<traversal>~jitter<k>`) for k = 1 .. jitter_copies."""
+    used = list(split.used())
+    jittered = [f"{n}{JITTER}{k}" for k in range(1, jitter_copies + 1) for n in used if (split.regions[n] == "train").any()]
+    return used + jittered
+
+
+def open_stores(root: str | Path, backbone_params, features_params, names) -> dict[str, FeatureStore]:
+    """The complete stores of one backbone configuration, by store name (see `store_names`)."""
     folder, fp = store_dir(root, backbone_params, features_params), features_params
-    names = list(names)
-    if jitter:
-        names += [f"{n}{JITTER}{k}" for k in range(1, fp.jitter_copies + 1) for n in list(names)]
     stores = {n: open_store(folder / n) for n in names}
     for n, st in stores.items():
         got = (st.index["backbone"], st.index["height"], st.index["width"])

@@ -15,6 +15,7 @@ import matplotlib.pyplot as plt
 import numpy as np
 import pandas as pd
 
+from .evaluate import slug
 from .images import read_image
 
 
@@ -33,18 +34,21 @@ class PairResults:
         return self.summary["label"]
 
 
-def load(eval_dir: str | Path, pair_names: list[str]) -> dict[str, PairResults]:
+def load(eval_dir: str | Path, plots_dir: str | Path, pair_names: list[str]) -> dict[str, PairResults]:
     """The saved results of the given pairs (in that order); a missing pair names the stage to run."""
     out = {}
     for name in pair_names:
-        folder = Path(eval_dir) / name
+        folder, plots = Path(eval_dir) / name, Path(plots_dir) / name
         if not (folder / "metrics.json").is_file():
             raise FileNotFoundError(f"{folder}: no evaluation results; run dvc repro (the evaluate stage of pair {name})")
-        out[name] = PairResults(
-            name=name, summary=json.loads((folder / "metrics.json").read_text()),
-            pr=pd.read_csv(folder / "pr.csv"), distances=pd.read_csv(folder / "distances.csv"),
-            retrievals=pd.read_csv(folder / "retrievals.csv"),
-        )
+        summary = json.loads((folder / "metrics.json").read_text())
+        pr, dist = [], []
+        for method in summary["methods"]:
+            pr.append(pd.read_csv(plots / "pr" / f"{slug(method)}.csv").assign(method=method))
+            t, f = (pd.read_csv(plots / "distances" / f"{slug(method)}__{k}.csv") for k in ("true", "false"))
+            dist.append(pd.DataFrame({"method": method, "distance": t["distance"], "true": t["count"], "false": f["count"]}))
+        out[name] = PairResults(name=name, summary=summary, pr=pd.concat(pr), distances=pd.concat(dist),
+                                retrievals=pd.read_csv(folder / "retrievals.csv"))
     return out
 
 
@@ -100,6 +104,8 @@ def table2(results: dict[str, PairResults], pair: str) -> pd.DataFrame:
 def figure5(results: dict[str, PairResults], title: str) -> plt.Figure:
     """AP against descriptor dimension: one line per backbone's CAE sweep, baselines as flat lines."""
     s = scores(results)
+    flat = list(dict.fromkeys(s.loc[~s["method"].str.startswith("cae "), "method"]))
+    colour = {m: plt.cm.tab20(i % 20) for i, m in enumerate(flat)}  # the same baseline: the same colour everywhere
     fig, axes = plt.subplots(1, len(results), figsize=(4.2 * len(results), 3.6), squeeze=False, sharey=True)
     for ax, (name, r) in zip(axes[0], results.items()):
         here = s[s["pair"] == name]
@@ -110,7 +116,7 @@ def figure5(results: dict[str, PairResults], title: str) -> plt.Figure:
             g = g.sort_values("dim")
             ax.plot(g["dim"], g["AP"], marker="o", label=f"{g['label'].iloc[0].split(' ')[0]} {v} ({b})")
         for _, row in here[~here["method"].str.startswith("cae ")].iterrows():
-            ax.axhline(row["AP"], ls="--", lw=0.9, c=f"C{2 + _ % 7}", label=row["label"])
+            ax.axhline(row["AP"], ls="--", lw=0.9, c=colour[row["method"]], label=row["label"])
         ax.set_xscale("log", base=2)
         ax.set_xlabel("descriptor dimension")
         ax.set_title(r.label, fontsize=9)
@@ -135,8 +141,8 @@ def figure6(results: dict[str, PairResults], methods: list[str], title: str) -> 
             if d.empty or m is None:
                 ax.axis("off")
                 continue
-            centres = (d["bin_left"] + d["bin_right"]) / 2
-            width = float(d["bin_right"].iloc[0] - d["bin_left"].iloc[0])
+            centres = d["distance"]
+            width = float(centres.iloc[1] - centres.iloc[0])
             for col, colour in (("true", "tab:green"), ("false", "tab:red")):
                 share = d[col] / max(d[col].sum(), 1)
                 ax.bar(centres, share, width=width, color=colour, alpha=0.55, label=f"{col} matches")
