@@ -210,6 +210,7 @@ stages:
       - src/caevpr/notebook.py
       - src/caevpr/params.py
       - src/caevpr/report.py
+      - src/caevpr/paper_table3.csv
       - src/caevpr/evaluate.py
       - src/caevpr/plots.py
       - src/caevpr/images.py
@@ -235,6 +236,12 @@ stages:
       - reports/tables/table3_results.md:
           cache: false
       - reports/tables/table3_results.csv:
+          cache: false
+      - reports/tables/paper_vs_run.md:
+          cache: false
+      - reports/tables/paper_vs_run.csv:
+          cache: false
+      - reports/index.html:
           cache: false
       - reports/figures/fig1_examples.png:
           cache: false

@@ -81,3 +81,5 @@ evaluate:                    # every descriptor scored on every test pair (one D
 report:
   ablation_pair: night__snow # Table 2's pair (the paper: dbNight vs. qSnow)
   examples: 4                # queries shown with their retrievals in Figure 1
+  paper_datasets: {}         # pair -> the paper's Table 3 dataset it reproduces, e.g. {night__snow: "RobotCar (dbNight vs. qSnow)"};
+                             # empty: the demo town reproduces none, and the paper-vs-run table says so

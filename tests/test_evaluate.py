@@ -67,7 +67,8 @@ def test_evaluation_and_report_from_saved_results(tmp_path):
     loaded = RP.load(tmp_path / "eval", tmp_path / "plots", [pair.name])
     assert loaded[pair.name].distances.groupby("method")["true"].sum()["raw synthetic"] == raw.distances.true_counts.sum()
     t3, t3_md = RP.table3(loaded)
-    assert list(t3.columns) == ["Dataset", "Method", "AP", "R@1", "R@5", "R@10"] and len(t3) == 4
+    assert list(t3.columns) == ["Dataset", "Method", "AP", "R@1", "R@5", "R@10", "note"] and len(t3) == 5
+    assert t3["note"].iloc[-1] == "not available: needs a checkpoint" and t3["AP"].isna().iloc[-1]
     best = t3["R@1"].max()
     assert any(f"**{best:.3f}**" in v for v in t3_md["R@1"])
     assert RP.not_available(loaded)["status"].str.contains("not available: needs a checkpoint").all()
@@ -77,5 +78,14 @@ def test_evaluation_and_report_from_saved_results(tmp_path):
     for fig in (RP.figure5(loaded, "t"), RP.figure6(loaded, [m.name for m in methods], "t"),
                 RP.figure7(loaded, [m.name for m in methods], "t")):
         assert fig.axes
+    # the paper's cells: none has a counterpart unless a pair is declared to be one of the paper's datasets
+    vs = RP.paper_vs_run(loaded, {}, {"synthetic": "random"})
+    assert len(vs) == 30 * 4 and vs["this run"].isna().all()
+    assert vs["note"].str.contains("no pair of this run is").all()
+    assert vs.query("dataset == 'Nordland' and method == 'OursV (4096d)' and metric == 'R@1'")["paper"].item() == 0.946
+    with pytest.raises(ValueError, match="not in the paper's Table 3"):
+        RP.paper_vs_run(loaded, {pair.name: "Oxford"}, {})
+    RP.write_index(tmp_path / "index.html", tmp_path)
+    assert "06_report.html" in (tmp_path / "index.html").read_text()
     with pytest.raises(FileNotFoundError, match="run dvc repro"):
         RP.load(tmp_path / "eval", tmp_path / "plots", ["nope"])

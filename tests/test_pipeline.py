@@ -32,11 +32,14 @@ def repo(tmp_path_factory):
         (dst / f).parent.mkdir(parents=True, exist_ok=True)
         shutil.copy2(ROOT / f, dst / f)
     subprocess.run(["git", "init", "-q"], cwd=dst, check=True)
+    git = ["git", "-c", "user.name=test", "-c", "user.email=test@example.com"]
     p = yaml.safe_load((dst / "params.yaml").read_text())
     p["demo"].update(blocks=5, block_m=60.0, route_m=600.0, frame_m=10.0, width=96, height=72)
     p["features"].update(height=256, width=192, batch_size=8)  # lite0: a 16x12 map, the CAE's smallest grid family
     p["train"].update(d1=[8], d2=[8], d3=[4], epochs=2, batch_size=16, eval_every=1)
     (dst / "params.yaml").write_text(yaml.safe_dump(p, sort_keys=False))
+    subprocess.run([*git, "add", "-A"], cwd=dst, check=True)
+    subprocess.run([*git, "commit", "-q", "-m", "tiny"], cwd=dst, check=True)  # dvc exp run needs a commit
     return dst
 
 
@@ -87,11 +90,8 @@ def test_changing_a_split_parameter_reruns_the_split_and_what_follows_it(repo):
     assert "Running stage 'demo'" not in log
 
 
-def test_adding_a_dimension_trains_only_that_configuration(repo):
-    p = yaml.safe_load((repo / "params.yaml").read_text())
-    p["train"]["d3"] = [4, 6]
-    (repo / "params.yaml").write_text(yaml.safe_dump(p, sort_keys=False))
-    log = _dvc(repo, "repro")
+def test_an_experiment_with_another_d3_trains_only_that_configuration(repo):
+    log = _dvc(repo, "exp", "run", "-S", "train.d3=[4,6]")
     assert "Running stage 'train@efficientnet_lite0-8-8-6-c1'" in log and "Running stage 'report'" in log
     assert "Running stage 'train@efficientnet_lite0-8-8-4-c1'" not in log and "Running stage 'features'" not in log
     assert "OursE 8-8-6 c1 (6-d)" in (repo / "reports/tables/table3_results.md").read_text()
@@ -106,5 +106,6 @@ def test_adding_a_backbone_computes_only_its_stores(repo):
     assert "Running stage 'features'" in log and "Running stage 'split'" not in log
     assert (repo / "data/features/alexnet-256x192/night/maps.npy").is_file()
     assert "Running stage 'train" not in log  # its stores did not change
+    rendered = (repo / "reports/02_features.ipynb").read_text()
     for trav in ("sun_cloud", "night", "autumn", "snow"):
-        assert f"reusing complete store {STORE}/{trav}" in log  # not recomputed
+        assert f"reusing complete store {STORE}/{trav}" in rendered  # not recomputed

@@ -151,3 +151,10 @@ def test_jittered_copies_join_the_training_set_only(tmp_path):
                                    list(day.images))
     assert len(T.region_set(split, stores, "train")) == 48 + 24
     assert len(T.region_set(split, stores, "val")) == 8
+
+
+def test_a_checkpoint_of_older_code_is_not_resumed(tmp_path, capsys, monkeypatch):
+    _run(tmp_path, "run", _params(epochs=2))
+    monkeypatch.setattr(T, "CODE_VERSION", T.CODE_VERSION + 1)
+    _run(tmp_path, "run", _params(epochs=2))
+    assert "training from scratch" in capsys.readouterr().out

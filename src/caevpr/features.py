@@ -27,7 +27,7 @@ from .backbones import Backbone
 from .images import read_image
 from .io import atomic_write
 
-FORMAT_VERSION = 1
+FORMAT_VERSION = 1  # part of every store's identity: bump it when a code change alters the stored maps
 MAPS, INDEX, DONE = "maps.npy", "index.json", "done.npy"
 DTYPE = np.float16
 

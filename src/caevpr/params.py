@@ -214,6 +214,10 @@ class ReportParams(_Section):
 
     ablation_pair: str = Field(min_length=1, description="pair (database__query) of Table 2; the paper: dbNight vs. qSnow")
     examples: int = Field(ge=1, le=20, description="queries shown in Figure 1")
+    paper_datasets: dict[str, str] = Field(
+        default_factory=dict,
+        description="this run's pair (database__query) -> the paper's Table 3 dataset it reproduces; empty for the demo",
+    )
 
 
 class Params(_Section):
@@ -239,6 +243,9 @@ class Params(_Section):
             if p.database == p.query:
                 raise ValueError(f"split.pairs[{i}] uses {p.database!r} as both database and query")
         pair_names = [f"{p.database}__{p.query}" for p in self.split.pairs]
+        for k in self.report.paper_datasets:
+            if k not in pair_names:
+                raise ValueError(f"report.paper_datasets names {k!r}, which is not a pair of split.pairs {pair_names}")
         if self.report.ablation_pair not in pair_names:
             raise ValueError(f"report.ablation_pair={self.report.ablation_pair!r} is not a pair of split.pairs {pair_names}")
         cached = [b.name for b in self.features.backbones]

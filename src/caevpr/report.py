@@ -66,20 +66,29 @@ def _bold_best(df: pd.DataFrame, group: str, cols: list[str]) -> pd.DataFrame:
     for c in cols:
         shown[c] = shown[c].map(lambda v: f"{v:.3f}")
         best = df.groupby(group)[c].transform("max")
-        hit = np.isclose(df[c], best)
+        hit = np.isclose(df[c], best) & df[c].notna()
         shown.loc[hit, c] = "**" + shown.loc[hit, c] + "**"
     return shown
 
 
 def table3(results: dict[str, PairResults], methods: list[str] | None = None) -> tuple[pd.DataFrame, pd.DataFrame]:
-    """The paper's Table 3: AP, R@1, R@5, R@10 per pair and method. Returns (numbers, Markdown-ready copy with
-    the best value of each pair in bold). AP: recall over correct top-1 decisions (the authors' convention)."""
+    """The paper's Table 3: AP, R@1, R@5, R@10 per pair and method, and a row per method that could not be
+    computed saying what it needs. Returns (numbers, Markdown-ready copy with the best value of each pair in
+    bold). AP: recall over correct top-1 decisions (the authors' convention)."""
     s = scores(results)
     if methods is not None:
         s = s[s["method"].isin(methods)]
     cols = ["AP", "R@1", "R@5", "R@10"]
-    t = s[["Dataset", "label", *cols]].rename(columns={"label": "Method"}).reset_index(drop=True)
-    return t, _bold_best(t, "Dataset", cols)
+    t = s[["Dataset", "label", *cols]].rename(columns={"label": "Method"}).assign(note="")
+    missing = [{"Dataset": r.label, "Method": m, **{c: np.nan for c in cols}, "note": why}
+               for r in results.values() for m, why in r.summary.get("not available", {}).items()]
+    t = pd.concat([t, pd.DataFrame(missing)], ignore_index=True) if missing else t.reset_index(drop=True)
+    order = {d: i for i, d in enumerate(dict.fromkeys(t["Dataset"]))}
+    t = t.sort_values("Dataset", key=lambda c: c.map(order), kind="stable").reset_index(drop=True)
+    shown = _bold_best(t, "Dataset", cols)
+    for c in cols:
+        shown.loc[t[c].isna(), c] = "–"
+    return t, shown
 
 
 def not_available(results: dict[str, PairResults]) -> pd.DataFrame:
@@ -168,7 +177,8 @@ def figure7(results: dict[str, PairResults], methods: list[str], title: str) -> 
             m = r.summary["methods"].get(method)
             if d.empty or m is None:
                 continue
-            ax.plot(d["recall"], d["precision"], c=f"C{k}", label=f"{m['label']}: AP {m['AP']:.3f}")
+            ax.plot(d["recall"], d["precision"], c=f"C{k}",
+                    label=f"{m['label']}: AP {m['AP']:.3f}, R@100%P {m['R@100%P']:.3f}")
             ax.plot([m["R@100%P"]], [1.0], marker="*", ms=9, c=f"C{k}")
         ax.set_xlabel("recall (of correct top-1 decisions)")
         ax.set_title(f"{r.label} (star: recall at 100% precision)", fontsize=8)
@@ -205,3 +215,80 @@ def figure1(r: PairResults, method: str, image_format: dict[str, str], n: int, t
     fig.suptitle(title, fontsize=10)
     fig.tight_layout()
     return fig
+
+
+PAPER_TABLE3 = Path(__file__).with_name("paper_table3.csv")
+# the paper's method -> (descriptor kind, backbones that are its counterpart, what the paper's one was)
+PAPER_METHODS = {
+    "NetVLAD": ("netvlad", ("vgg16",), "NetVLAD (Pitts30k), PCA-whitened to 4096-d"),
+    "AlexNet": ("raw", ("alexnet_matconvnet", "alexnet"), "MatConvNet AlexNet (ImageNet), raw conv5"),
+    "VGG16": ("raw", ("vgg16",), "VGG16 of the Pitts30k NetVLAD, raw conv5_3"),
+    "OursA (4096d)": ("cae", ("alexnet_matconvnet", "alexnet"), "CAE 128-128-128 c1 on MatConvNet AlexNet"),
+    "OursV (4096d)": ("cae", ("vgg16",), "CAE 128-128-128 c1 on the NetVLAD VGG16"),
+}
+
+
+def paper_table3() -> pd.DataFrame:
+    """The paper's published Table 3 (data file beside this module; never mixed into measured results)."""
+    return pd.read_csv(PAPER_TABLE3, comment="#")
+
+
+def paper_vs_run(results: dict[str, PairResults], pair_datasets: dict[str, str], weights: dict[str, str]) -> pd.DataFrame:
+    """For every cell of the paper's Table 3: the paper's number, this run's counterpart and the difference,
+    or why this run has none. `pair_datasets` maps this run's pairs to the paper's dataset names;
+    `weights` gives each cached backbone's weights (the counterpart's weights are noted when they differ)."""
+    paper = paper_table3()
+    unknown = sorted(set(pair_datasets.values()) - set(paper["dataset"]))
+    if unknown:
+        raise ValueError(f"report.paper_datasets names {unknown}, which are not in the paper's Table 3: {sorted(set(paper['dataset']))}")
+    by_dataset = {d: p for p, d in pair_datasets.items() if p in results}
+    run = scores(results)
+    rows = []
+    for _, cell in paper.iterrows():
+        kind, backbones, what = PAPER_METHODS[cell["method"]]
+        pair = by_dataset.get(cell["dataset"])
+        found, why = None, ""
+        if pair is None:
+            why = f"no pair of this run is {cell['dataset']} (see report.paper_datasets)"
+        else:
+            here = run[(run["pair"] == pair) & (run["method"].str.split(" ").str[0] == kind)]
+            here = here[here["method"].str.split(" ").str[1].isin(backbones)]
+            if kind == "cae":
+                here = here[(here["dim"] == 4096) & here["method"].str.endswith("128-128-128_c1")]
+            if here.empty:
+                why = f"this run has no {what}"
+            else:
+                found = here.iloc[0]
+                b = found["method"].split(" ")[1]
+                why = f"counterpart: {found['label']} ({weights.get(b, '?')} weights; the paper: {what})"
+        for metric in ("AP", "R@1", "R@5", "R@10"):
+            mine = None if found is None else round(float(found[metric]), 3)
+            rows.append({"dataset": cell["dataset"], "method": cell["method"], "metric": metric,
+                         "paper": float(cell[metric]), "this run": mine,
+                         "difference": None if mine is None else round(mine - float(cell[metric]), 3), "note": why})
+    return pd.DataFrame(rows)
+
+
+def write_index(path: str | Path, reports_dir: str | Path = "reports") -> None:
+    """reports/index.html: links to every rendered notebook, table and figure under `reports_dir`."""
+    from .io import atomic_write
+
+    root = Path(reports_dir)
+    sections = {
+        # the report's own notebook is rendered after this runs: listed by name
+        "Rendered stage notebooks": sorted(set(root.glob("[0-9][0-9]_*.html")) | {root / "06_report.html"}),
+        "Tables": sorted((root / "tables").glob("*.md")),
+        "Figures": sorted((root / "figures").glob("*.png")),
+        "Metrics (dvc metrics show)": sorted((root / "metrics").glob("*.json")),
+    }
+    html = ["<!doctype html><meta charset='utf-8'><title>caevpr reports</title>", "<h1>caevpr reports</h1>"]
+    for title, files in sections.items():
+        html.append(f"<h2>{title}</h2><ul>")
+        for f in files:
+            rel = f.relative_to(root).as_posix()
+            other = f" (<a href='{rel[:-3]}.csv'>csv</a>)" if f.suffix == ".md" else (
+                f" (<a href='{rel[:-4]}.pdf'>pdf</a>)" if f.suffix == ".png" else "")
+            html.append(f"<li><a href='{rel}'>{rel}</a>{other}</li>")
+        html.append("</ul>")
+    with atomic_write(path) as tmp:
+        Path(tmp).write_text("\n".join(html) + "\n")

@@ -29,6 +29,9 @@ from .features import JITTER, FeatureStore
 from .io import atomic_write
 
 STATE, LAST, BEST = "state.pt", "last.pt", "best.pt"
+# part of a checkpoint's identity: bump it when a change to this module or cae.py alters the trained weights,
+# so that a checkpoint made by older code is never resumed as if current
+CODE_VERSION = 1
 # the target is layer-normalised (unit variance per map), so an MSE this large means the run diverged
 MAX_LOSS = 100.0
 
@@ -174,7 +177,7 @@ def train(
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)
     identity = {
-        "config": asdict(cfg), "in_shape": list(train_set.shape), "batch_size": tp.batch_size, "lr": tp.lr,
+        "code_version": CODE_VERSION, "config": asdict(cfg), "in_shape": list(train_set.shape), "batch_size": tp.batch_size, "lr": tp.lr,
         "seed": tp.seed, "fast": tp.fast, "train_maps": train_set.fingerprint(), "val_maps": val_set.fingerprint(),
     }
     torch.manual_seed(tp.seed)

@@ -1,0 +1,62 @@
+"""CAE training speed: samples/s of one optimisation step at batch 128, fp32 against the fast path (bf16 autocast).
+
+Both run in this process on the same random maps of the VGG16 grid (512x30x40, d1 = d2 = d3 = 128: the
+paper's OursV), after a warm-up step; speed does not depend on the values. Peak RSS is the process's.
+Usage: python bench/train.py [--batch 128] [--steps 2] [--shape 512 30 40]
+"""
+from __future__ import annotations
+
+import argparse
+import resource
+import sys
+import time
+
+import pandas as pd
+import torch
+import torch.nn.functional as F
+
+from caevpr.cae import CAE, CAEConfig
+from caevpr.features import bf16_supported
+
+
+def step_time(model: CAE, opt, x: torch.Tensor, fast: bool) -> float:
+    started = time.perf_counter()
+    with torch.autocast("cpu", dtype=torch.bfloat16, enabled=fast):
+        recon, target = model(x)
+        loss = F.mse_loss(recon.float(), target)
+    opt.zero_grad(set_to_none=True)
+    loss.backward()
+    opt.step()
+    return time.perf_counter() - started
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--batch", type=int, default=128)
+    ap.add_argument("--steps", type=int, default=2)
+    ap.add_argument("--shape", type=int, nargs=3, default=[512, 30, 40])
+    args = ap.parse_args()
+    torch.manual_seed(0)
+    x = torch.randn(args.batch, *args.shape)
+    rows = []
+    for label, fast in (("fp32", False), ("fast (bf16 autocast)", True)):
+        model = CAE(CAEConfig(tuple(args.shape), 128, 128, 128))
+        opt = torch.optim.Adam(model.parameters(), lr=1e-3)
+        step_time(model, opt, x, fast)  # warm-up
+        seconds = sum(step_time(model, opt, x, fast) for _ in range(args.steps))
+        rows.append({"path": label, "samples/s": args.batch * args.steps / seconds,
+                     "peak RSS GB so far": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 2**20})
+    table = pd.DataFrame(rows)
+    table["ratio"] = table["samples/s"] / table["samples/s"].iloc[0]
+    try:
+        cpu = next(line.split(":", 1)[1].strip() for line in open("/proc/cpuinfo") if line.startswith("model name"))
+    except (OSError, StopIteration):
+        cpu = "unknown CPU"
+    print(f"# CAE training step, map {'x'.join(map(str, args.shape))}, batch {args.batch}, {args.steps} steps after a warm-up")
+    print(f"# {cpu}, {torch.get_num_threads()} threads, torch {torch.__version__}, native bf16: {bf16_supported()}")
+    print(table.round(2).to_markdown(index=False))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
