@@ -31,10 +31,13 @@ stages:
       - src/caevpr/data.py
       - src/caevpr/datasets.py
       - src/caevpr/robotcar.py
+      - src/caevpr/nordland.py
+      - src/caevpr/uacampus.py
+      - src/caevpr/interchange.py
       - src/caevpr/images.py
       - src/caevpr/io.py
       - src/caevpr/plots.py
-      - ${data.root}
+      - ${data.root}              # (data.test_datasets' roots are tracked through the data params only)
     params:
       - data
       - split

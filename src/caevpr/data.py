@@ -154,3 +154,36 @@ class EvalPair:
             )
         positives = [np.flatnonzero(row) for row in matrix]
         return cls._build(name, database, query, positives, criterion="ground-truth matrix", **kw)
+
+
+@dataclass(frozen=True, eq=False)
+class GroundTruth:
+    """An explicit ground-truth matrix between a database and a query traversal, read from `source`.
+
+    Kept with the image lists it indexes, so that it still applies after images are dropped (unreadable)
+    or queries are restricted to a region: `restricted` looks rows and columns up by image path."""
+
+    database: Traversal
+    query: Traversal
+    matrix: np.ndarray  # (queries, database) bool
+    source: str
+
+    @classmethod
+    def checked(cls, database: Traversal, query: Traversal, matrix, source: str) -> "GroundTruth":
+        """Check the matrix has one row per query and one column per database image (transposed if stored so)."""
+        matrix = np.asarray(matrix, dtype=bool)
+        want = (len(query), len(database))
+        if matrix.shape != want and matrix.T.shape == want:
+            matrix = matrix.T
+        if matrix.shape != want:
+            raise DatasetError(
+                f"{source}: ground-truth matrix has shape {matrix.shape}, expected {want} "
+                f"({len(query)} images in the query folder, {len(database)} in the database folder)"
+            )
+        return cls(database=database, query=query, matrix=matrix, source=source)
+
+    def restricted(self, database: Traversal, query: Traversal) -> np.ndarray:
+        """The (query x database) sub-matrix for traversals whose images are among this matrix's."""
+        rows = {p: i for i, p in enumerate(self.query.images)}
+        cols = {p: i for i, p in enumerate(self.database.images)}
+        return self.matrix[np.ix_([rows[p] for p in query.images], [cols[p] for p in database.images])]

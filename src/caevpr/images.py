@@ -5,6 +5,7 @@ three channels. `check_readable` is the cheap integrity pass the split stage run
 """
 from __future__ import annotations
 
+import re
 from pathlib import Path
 
 import cv2
@@ -59,3 +60,31 @@ def check_readable(path: str | Path) -> str | None:
     except Exception as err:  # PIL raises many types for broken files
         return f"{type(err).__name__}: {err}"
     return None
+
+
+IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".bmp", ".ppm", ".pgm", ".tif", ".tiff", ".webp")
+
+
+def list_images(folder: str | Path, layout: str) -> list[Path]:
+    """The image files of one dataset folder in natural order (`img2` before `img10`).
+
+    Hidden files are ignored; any other non-image file is an error naming it, since a stray file in an
+    image folder usually means the folder is not the one intended. `layout` describes it for messages."""
+    folder = Path(folder)
+    if not folder.is_dir():
+        raise DatasetError(f"{folder}: image folder not found (expected {layout})")
+    files = [p for p in folder.iterdir() if not p.name.startswith(".")]
+    strays = [p for p in files if p.is_dir() or p.suffix.lower() not in IMAGE_SUFFIXES]
+    if strays:
+        raise DatasetError(
+            f"{strays[0]}: not an image file ({len(strays)} such entries in {folder}; expected {layout}); "
+            f"move it out of the image folder"
+        )
+    if not files:
+        raise DatasetError(f"{folder}: no images (expected {layout})")
+    return sorted(files, key=natural_key)
+
+
+def natural_key(path: Path) -> tuple:
+    """Sort key that compares the digit runs of a file name as numbers."""
+    return tuple(int(part) if part.isdigit() else part for part in re.split(r"(\d+)", path.name))

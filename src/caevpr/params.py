@@ -14,7 +14,7 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_valida
 DEFAULT_PATH = Path("params.yaml")
 
 DemoCondition = Literal["sun_cloud", "night", "autumn", "snow"]
-DatasetKind = Literal["robotcar_sdk"]
+DatasetKind = Literal["robotcar_sdk", "robotcar_authors", "nordland", "uacampus", "utm_folders", "vpr_bench"]
 Region = Literal["train", "val", "test"]
 BackboneName = Literal["vgg16", "alexnet", "alexnet_matconvnet", "efficientnet_lite0", "efficientnet_lite1", "efficientnet_lite2"]
 
@@ -28,27 +28,45 @@ class _Section(BaseModel):
 
 
 class TraversalParams(_Section):
-    name: str = Field(min_length=1, description="folder name of the traversal under data.root")
+    name: str = Field(min_length=1, pattern=r"^[A-Za-z0-9_.-]+$", description="the traversal's name in tables and file names")
     condition: str = Field(min_length=1, description="appearance condition, a label for tables")
+    folder: str | None = Field(default=None, min_length=1, description="its folder under root (default: name; see the reader)")
+
+
+def _unique_traversals(traversals: list[TraversalParams]) -> list[TraversalParams]:
+    names = [t.name for t in traversals]
+    dup = sorted({n for n in names if names.count(n) > 1})
+    if dup:
+        raise ValueError(f"traversal names must be unique across data and data.test_datasets; repeated: {dup}")
+    return traversals
+
+
+class TestDatasetParams(_Section):
+    """An evaluation-only dataset: all its images are test images (the paper's Nordland and UACampus)."""
+
+    kind: DatasetKind
+    root: str = Field(min_length=1)
+    environment: str = "unknown"
+    traversals: list[TraversalParams] = Field(min_length=2)
 
 
 class DataParams(_Section):
-    """Which dataset the split and later stages read (never written to)."""
+    """Which datasets the split and later stages read (never written to); readers: src/caevpr/datasets.py."""
 
     kind: DatasetKind = "robotcar_sdk"
     root: str = Field(min_length=1)
     environment: str = "urban"
     skip_unreadable: bool = False
     traversals: list[TraversalParams] = Field(min_length=2)
+    test_datasets: list[TestDatasetParams] = Field(default_factory=list, description="evaluation-only datasets")
 
-    @field_validator("traversals")
-    @classmethod
-    def _unique_names(cls, v):
-        names = [t.name for t in v]
-        dup = sorted({n for n in names if names.count(n) > 1})
-        if dup:
-            raise ValueError(f"traversal names must be unique; repeated: {dup}")
-        return v
+    @model_validator(mode="after")
+    def _unique_names(self):
+        _unique_traversals(self.traversals + [t for d in self.test_datasets for t in d.traversals])
+        return self
+
+    def all_traversals(self) -> list[TraversalParams]:
+        return self.traversals + [t for d in self.test_datasets for t in d.traversals]
 
 
 class DemoTraversal(_Section):
@@ -112,9 +130,25 @@ class SplitParams(_Section):
     radius_m: float = Field(gt=0.0)
     buffer_m: float = Field(ge=0.0)
     shares: Shares
-    frame_window: int = Field(ge=0, description="frame-indexed data: correct within this many frames")
+    frame_window: int | tuple[int, int] = Field(
+        description="frame-indexed data: correct within +-w frames, or [lo, hi] (the authors' code: [-3, 2])")
     frame_gap: int = Field(ge=0, description="frame-indexed data: frames left out between regions")
     pairs: list[PairParams] = Field(min_length=1)
+
+    @field_validator("frame_window", mode="before")
+    @classmethod
+    def _window(cls, v):
+        if isinstance(v, list):
+            v = tuple(v)
+        if isinstance(v, int) and not isinstance(v, bool):
+            if v < 0:
+                raise ValueError(f"a frame window must be >= 0, got {v}")
+        elif isinstance(v, tuple):
+            if len(v) != 2 or not all(isinstance(x, int) for x in v) or not v[0] <= 0 <= v[1]:
+                raise ValueError(f"a frame window [lo, hi] needs integers lo <= 0 <= hi, got {list(v)}")
+        else:
+            raise ValueError(f"expected an integer or [lo, hi], got {v!r}")
+        return v
 
 
 class BackboneParams(_Section):
@@ -231,17 +265,25 @@ class Params(_Section):
 
     @model_validator(mode="after")
     def _names_exist(self):
-        names = [t.name for t in self.data.traversals]
-        if self.split.reference is not None and self.split.reference not in names:
-            raise ValueError(f"split.reference={self.split.reference!r} is not in data.traversals {names}")
+        main = [t.name for t in self.data.traversals]
+        names = [t.name for t in self.data.all_traversals()]
+        dataset_of = {t.name: "data" for t in self.data.traversals} | {
+            t.name: f"data.test_datasets[{i}]" for i, d in enumerate(self.data.test_datasets) for t in d.traversals}
+        if self.split.reference is not None and self.split.reference not in main:
+            raise ValueError(f"split.reference={self.split.reference!r} is not in data.traversals {main}")
         for i, p in enumerate(self.split.pairs):
             for role in ("database", "query"):
                 if getattr(p, role) not in names:
                     raise ValueError(
-                        f"split.pairs[{i}].{role}={getattr(p, role)!r} is not in data.traversals {names}"
+                        f"split.pairs[{i}].{role}={getattr(p, role)!r} is not in data.traversals or data.test_datasets[*].traversals {names}"
                     )
             if p.database == p.query:
                 raise ValueError(f"split.pairs[{i}] uses {p.database!r} as both database and query")
+            if dataset_of[p.database] != dataset_of[p.query]:
+                raise ValueError(
+                    f"split.pairs[{i}] matches {p.query!r} ({dataset_of[p.query]}) against {p.database!r} "
+                    f"({dataset_of[p.database]}); a pair's traversals must come from the same dataset"
+                )
         pair_names = [f"{p.database}__{p.query}" for p in self.split.pairs]
         for k in self.report.paper_datasets:
             if k not in pair_names:

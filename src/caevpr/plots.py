@@ -17,24 +17,34 @@ REGION_COLOURS = {"train": "tab:red", "val": "tab:blue", "test": "tab:green", "b
 
 
 def route_map(split, title: str = "") -> plt.Figure:
-    """The paper's Figure 4: every traversal's images coloured by region (train red, val blue, test green)."""
+    """The paper's Figure 4: every traversal's images coloured by region (train red, val blue, test green).
+
+    Traversals with positions are drawn as maps; frame-indexed ones (Nordland, UACampus) as a strip over
+    their frame numbers."""
     names = list(split.traversals)
     cols = min(3, len(names)) if len(names) > 1 else 1
     rows = int(np.ceil(len(names) / cols))
     fig, axes = plt.subplots(rows, cols, figsize=(4.2 * cols, 4.0 * rows), squeeze=False)
-    origin = np.concatenate([t.positions for t in split.traversals.values()]).min(axis=0)
+    placed = [t.positions for t in split.traversals.values() if t.positions is not None]
+    origin = np.concatenate(placed).min(axis=0) if placed else None
     for ax, name in zip(axes.ravel(), names):
         t, labels = split.traversals[name], split.regions[name]
-        xy = t.positions - origin
+        on_map = t.positions is not None
+        xy = t.positions - origin if on_map else np.column_stack([t.frames, np.zeros(len(t))])
         for region, colour in REGION_COLOURS.items():
             m = labels == region
             if m.any():
-                ax.scatter(xy[m, 0], xy[m, 1], s=3, c=colour, label=f"{region} ({m.sum()})", linewidths=0)
+                ax.scatter(xy[m, 0], xy[m, 1], s=3 if on_map else 30, c=colour, label=f"{region} ({m.sum()})",
+                           linewidths=0, marker="o" if on_map else "|")
         ax.set_title(f"{name} ({t.condition})", fontsize=9)
-        ax.set_aspect("equal")
-        ax.set_xlabel("easting (m)")
-        ax.set_ylabel("northing (m)")
-        ax.legend(fontsize=7, markerscale=3, loc="best")
+        if on_map:
+            ax.set_aspect("equal")
+            ax.set_xlabel("easting (m)")
+            ax.set_ylabel("northing (m)")
+        else:
+            ax.set_xlabel("frame")
+            ax.set_yticks([])
+        ax.legend(fontsize=7, markerscale=3 if on_map else 1, loc="best")
     for ax in axes.ravel()[len(names):]:
         ax.axis("off")
     fig.suptitle(title or "Route split: training (red), validation (blue), test (green)")

@@ -1,8 +1,13 @@
-"""Oxford RobotCar, SDK layout: `<run>/stereo/centre/<timestamp>.png` and `<run>/gps/ins.csv`.
+"""Oxford RobotCar in its two layouts.
 
-Images are raw Bayer GBRG mosaics named by their timestamp in microseconds; `ins.csv` gives the INS
-solution (timestamp, northing, easting, ...). Each image's position is interpolated from the INS
-track at its timestamp; an image outside the INS time span is an error that names the run.
+SDK layout (what the dataset's download gives): `<run>/stereo/centre/<timestamp>.png` and
+`<run>/gps/ins.csv`. Images are raw Bayer GBRG mosaics named by their timestamp in microseconds; each
+image's position is interpolated from the INS track at its timestamp, and an image outside the INS time
+span is an error that names the run.
+
+Authors' layout (the CAE-VPR code): `<run>/pr_dataset.csv` with columns `timestamps, x, y, degree,
+dataset_type` (1 = test, 2 = train, 3 = val) and demosaiced images `<run>/stereo/centre/<timestamp>.jpg`.
+The csv picks the images (one per metre) and gives each its region, which the split stage then uses.
 """
 from __future__ import annotations
 
@@ -40,9 +45,9 @@ def read_ins(path: Path) -> pd.DataFrame:
     return ins
 
 
-def read_run(root: str | Path, name: str, condition: str) -> Traversal:
-    """Read one run of the SDK layout into a Traversal with interpolated positions."""
-    run = Path(root) / name
+def read_run(root: str | Path, name: str, condition: str, folder: str | None = None) -> Traversal:
+    """Read one run of the SDK layout (in `root/folder`, default `root/name`) with interpolated positions."""
+    run = Path(root) / (folder or name)
     if not run.is_dir():
         raise DatasetError(f"{run}: RobotCar run folder not found (check data.root and data.traversals)")
     image_dir = run / IMAGE_DIR
@@ -83,6 +88,46 @@ def read_run(root: str | Path, name: str, condition: str) -> Traversal:
         timestamps=ts,
         image_format="bayer_gbrg",
     )
+
+
+AUTHORS_CSV = "pr_dataset.csv"
+AUTHORS_REGIONS = {1: "test", 2: "train", 3: "val"}  # dataset_type in the authors' pr_dataset.csv
+
+
+def read_authors_run(root: str | Path, name: str, condition: str, folder: str | None = None) -> tuple[Traversal, np.ndarray]:
+    """Read one run of the authors' layout: the traversal, and the region label of each of its images."""
+    run = Path(root) / (folder or name)
+    csv = run / AUTHORS_CSV
+    if not csv.is_file():
+        raise DatasetError(f"{csv}: not found (the authors' layout has <run>/{AUTHORS_CSV}; for the SDK layout set data.kind: robotcar_sdk)")
+    table = pd.read_csv(csv, skipinitialspace=True)
+    table.columns = [c.strip() for c in table.columns]
+    missing = [c for c in ("timestamps", "x", "y", "dataset_type") if c not in table.columns]
+    if missing:
+        raise DatasetError(f"{csv}: missing column(s) {missing}; has {list(table.columns)}")
+    if table.empty:
+        raise DatasetError(f"{csv}: no rows; traversal {name!r} has no images")
+    if table["timestamps"].duplicated().any():
+        dup = table.loc[table["timestamps"].duplicated(), "timestamps"].iloc[0]
+        raise DatasetError(f"{csv}: duplicate timestamp {dup}; each row must name its own image")
+    bad = sorted(set(table["dataset_type"]) - set(AUTHORS_REGIONS))
+    if bad:
+        raise DatasetError(f"{csv}: dataset_type values {bad} are not 1 (test), 2 (train) or 3 (val)")
+    images = [run / IMAGE_DIR / f"{int(t)}.jpg" for t in table["timestamps"]]
+    absent = [p for p in images if not p.is_file()]
+    if absent:
+        raise DatasetError(
+            f"{csv}: {len(absent)} of {len(images)} rows have no image (first: {absent[0]}); the csv and "
+            f"<run>/{IMAGE_DIR}/<timestamp>.jpg must match"
+        )
+    trav = Traversal(
+        name=name,
+        condition=condition,
+        images=tuple(str(p) for p in images),
+        positions=table[["x", "y"]].to_numpy(float),
+        timestamps=table["timestamps"].to_numpy(np.int64),
+    )
+    return trav, table["dataset_type"].map(AUTHORS_REGIONS).to_numpy(object)
 
 
 def write_ins(path: Path, timestamps: np.ndarray, easting: np.ndarray, northing: np.ndarray, utm_zone: str = "30U") -> None:

@@ -32,6 +32,7 @@ class Split:
     traversals: dict[str, Traversal]
     regions: dict[str, np.ndarray]  # traversal name -> region label per image
     pairs: list[EvalPair]
+    how: str = ""  # how the regions were made (shown by the split notebook; not saved)
 
     def pair(self, database: str, query: str, region: str = "test") -> EvalPair:
         for p in self.pairs:
@@ -152,12 +153,30 @@ def pair_label(database: Traversal, query: Traversal) -> str:
     return f"db{camel(database.condition)} vs. q{camel(query.condition)}"
 
 
-def make_pairs(traversals: dict[str, Traversal], regions: dict[str, np.ndarray], pairs, radius_m: float, frame_window: int) -> list[EvalPair]:
-    """For each configured (database, query): a val and a test pair, queries from that region."""
+def _ground_truth_for(ground_truth, database: str, query: str):
+    """The explicit matrix for (database, query), None when the pair has none; reversed use is an error."""
+    for g in ground_truth:
+        if (g.database.name, g.query.name) == (database, query):
+            return g
+        if (g.database.name, g.query.name) == (query, database):
+            raise ValueError(
+                f"pair {database}__{query}: {g.source} gives the ground truth the other way round (database "
+                f"{g.database.name!r}, queries {g.query.name!r}); swap database and query in split.pairs"
+            )
+    return None
+
+
+def make_pairs(traversals: dict[str, Traversal], regions: dict[str, np.ndarray], pairs, radius_m: float,
+               frame_window, ground_truth=(), test_only=frozenset(), environment=None) -> list[EvalPair]:
+    """For each configured (database, query): a val and a test pair, queries from that region (test only for
+    evaluation-only datasets). Correct matches: an explicit matrix where the dataset has one, else within
+    `radius_m` metres where both traversals have positions, else within `frame_window` frames."""
     out = []
+    environment = environment or {}
     for p in pairs:
         db, q = traversals[p.database], traversals[p.query]
-        for region in EVAL_REGIONS:
+        gt = _ground_truth_for(ground_truth, db.name, q.name)
+        for region in ("test",) if q.name in test_only else EVAL_REGIONS:
             name = f"{db.name}__{q.name}"
             in_region = regions[q.name] == region
             if not in_region.any():
@@ -166,27 +185,45 @@ def make_pairs(traversals: dict[str, Traversal], regions: dict[str, np.ndarray],
                     f"lower split.buffer_m or raise split.shares.{region}"
                 )
             queries = q.subset(in_region)
-            meta = {"label": pair_label(db, q)}
-            if db.positions is not None and q.positions is not None:
+            meta = {"label": pair_label(db, q), "environment": environment.get(q.name, "")}
+            if gt is not None:
+                out.append(EvalPair.from_matrix(name, db, queries, gt.restricted(db, queries), region=region, meta=meta))
+            elif db.positions is not None and q.positions is not None:
                 out.append(EvalPair.from_radius(name, db, queries, radius_m, region=region, meta=meta))
             else:
                 out.append(EvalPair.from_frame_window(name, db, queries, frame_window, region=region, meta=meta))
     return out
 
 
-def split_dataset(traversals: list[Traversal], sp) -> Split:
-    """Run the whole split from `split` params: subsample, assign regions, build the pairs."""
-    kept = [subsample(t, sp.sampling_m) for t in traversals]
-    by_name = {t.name: t for t in kept}
-    if all(t.positions is not None for t in kept):
-        reference = by_name[sp.reference] if sp.reference else kept[0]
-        regions = assign_regions_by_position(kept, reference, sp.shares, sp.buffer_m)
-    elif all(t.frames is not None for t in kept):
-        regions = assign_regions_by_frame(kept, sp.shares, sp.frame_gap)
+def split_dataset(dataset, sp) -> Split:
+    """Run the whole split from `split` params on a `datasets.Dataset` (or a plain list of traversals).
+
+    The split dataset is subsampled and cut into regions (by position, or by frame), unless it gives its
+    own regions (the authors' RobotCar csv): then those are used as they are. Evaluation-only traversals
+    are kept whole, every image a test image. Then the evaluation pairs are built."""
+    if isinstance(dataset, list):
+        from .datasets import Dataset
+        dataset = Dataset(traversals=dataset)
+    test_only = dataset.test_only
+    main = [t for t in dataset.traversals if t.name not in test_only]
+    if dataset.regions is not None:
+        kept, regions, how = main, {t.name: np.asarray(dataset.regions[t.name], dtype=object) for t in main}, "given by the dataset"
     else:
-        raise ValueError("every traversal needs positions, or every traversal frame indices, to be split")
-    pairs = make_pairs(by_name, regions, sp.pairs, sp.radius_m, sp.frame_window)
-    return Split(traversals=by_name, regions=regions, pairs=pairs)
+        kept = [subsample(t, sp.sampling_m) for t in main]
+        by_name = {t.name: t for t in kept}
+        if all(t.positions is not None for t in kept):
+            reference = by_name[sp.reference] if sp.reference else kept[0]
+            regions, how = assign_regions_by_position(kept, reference, sp.shares, sp.buffer_m), "by position along the route"
+        elif all(t.frames is not None for t in kept):
+            regions, how = assign_regions_by_frame(kept, sp.shares, sp.frame_gap), "by frame ranges"
+        else:
+            raise ValueError("every traversal needs positions, or every traversal frame indices, to be split")
+    extra = [t for t in dataset.traversals if t.name in test_only]
+    regions |= {t.name: np.full(len(t), "test", dtype=object) for t in extra}
+    by_name = {t.name: t for t in kept + extra}
+    pairs = make_pairs(by_name, regions, sp.pairs, sp.radius_m, sp.frame_window,
+                       dataset.ground_truth, test_only, dataset.environment)
+    return Split(traversals=by_name, regions=regions, pairs=pairs, how=how)
 
 
 # ---------------------------------------------------------------- summaries
@@ -194,16 +231,18 @@ def split_dataset(traversals: list[Traversal], sp) -> Split:
 def min_distance_between(split: Split, a: str | tuple[str, ...], b: str | tuple[str, ...]) -> float:
     """Smallest distance in metres between any image in region(s) `a` and any in region(s) `b`, all traversals."""
     a, b = np.atleast_1d(a), np.atleast_1d(b)
-    pa = np.concatenate([t.positions[np.isin(split.regions[n], a)] for n, t in split.traversals.items()])
-    pb = np.concatenate([t.positions[np.isin(split.regions[n], b)] for n, t in split.traversals.items()])
+    placed = {n: t for n, t in split.traversals.items() if t.positions is not None}
+    pa = np.concatenate([t.positions[np.isin(split.regions[n], a)] for n, t in placed.items()])
+    pb = np.concatenate([t.positions[np.isin(split.regions[n], b)] for n, t in placed.items()])
     return float(_nearest_distance(pa, pb).min()) if len(pa) and len(pb) else float("inf")
 
 
 def separation(split: Split, buffer_m: float) -> pd.Series:
     """Smallest train-to-val/test and val-to-test distances (metres) beside the buffer they must respect.
 
-    Empty for frame-indexed datasets, whose regions are separated by frame gaps instead."""
-    if any(t.positions is None for t in split.traversals.values()):
+    Over the traversals with positions; empty when the split dataset is frame-indexed (its regions are
+    separated by frame gaps instead)."""
+    if not any(t.positions is not None and (split.regions[n] == "train").any() for n, t in split.traversals.items()):
         return pd.Series(dtype=float)
     return pd.Series({
         "train to val/test (m)": min_distance_between(split, "train", ("val", "test")),
@@ -234,7 +273,7 @@ def table1(split: Split, environment: str) -> pd.DataFrame:
             {
                 "Dataset": p.meta.get("label", p.name),
                 "Queries from": p.region,
-                "Environment": environment,
+                "Environment": p.meta.get("environment") or environment,
                 "Reference": f"{len(p.database)} ({p.database.condition})",
                 "Query": f"{p.n_queries} ({p.query.condition})",
                 "Correct if": p.criterion,
@@ -279,6 +318,7 @@ def save(split: Split, folder: str | Path) -> None:
         {
             "name": p.name,
             "label": p.meta.get("label", p.name),
+            "environment": p.meta.get("environment", ""),
             "region": p.region,
             "database": p.database.name,
             "query": p.query.name,
@@ -323,7 +363,7 @@ def load(folder: str | Path) -> Split:
                 region=d["region"],
                 dropped=d["dropped"],
                 criterion=d["criterion"],
-                meta={"label": d["label"]},
+                meta={"label": d["label"], "environment": d.get("environment", "")},
             )
         )
     return Split(traversals=traversals, regions=regions, pairs=pairs)

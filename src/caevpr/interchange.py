@@ -1,0 +1,72 @@
+"""The common interchange layouts of VPR benchmarks.
+
+- `utm_folders` (VPR-datasets-downloader, VPR-methods-evaluation): image folders whose file names are
+  `@<utm_east>@<utm_north>@...`; a database image is correct within `split.radius_m` metres.
+- `vpr_bench` (VPR-Bench): `ref/` and `query/` folders and `ground_truth_new.npy`, rows of
+  `[query_index, [reference indices]]` into the natural file-name order; traversals listed [database, query].
+"""
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from .data import DatasetError, GroundTruth, Traversal
+from .images import list_images
+
+UTM_LAYOUT = "images named @<utm_east>@<utm_north>@...@.jpg"
+VPR_BENCH_GT = "ground_truth_new.npy"
+VPR_BENCH_FOLDERS = ("ref", "query")
+
+
+def utm_position(path: Path) -> tuple[float, float]:
+    """(east, north) in metres from an `@east@north@...` file name; an error names a file without them."""
+    fields = path.name.split("@")
+    try:
+        if fields[0] != "":
+            raise ValueError
+        return float(fields[1]), float(fields[2])
+    except (IndexError, ValueError):
+        raise DatasetError(f"{path}: file name does not carry @<utm_east>@<utm_north>@ (expected {UTM_LAYOUT})") from None
+
+
+def read_utm(root: Path, specs) -> list[Traversal]:
+    """Every listed folder as a traversal with UTM positions."""
+    travs = []
+    for s in specs:
+        files = list_images(root / (s.folder or s.name), UTM_LAYOUT)
+        positions = np.asarray([utm_position(p) for p in files], dtype=float)
+        travs.append(Traversal(name=s.name, condition=s.condition, images=tuple(map(str, files)), positions=positions))
+    return travs
+
+
+def read_vpr_bench(root: Path, specs) -> tuple[list[Traversal], list[GroundTruth]]:
+    """The reference and query traversals (frames = file order) and the matrix from ground_truth_new.npy."""
+    if len(specs) != 2:
+        raise DatasetError(f"{root}: a VPR-Bench dataset has two traversals, listed as [database (ref), query]; got {len(specs)}")
+    travs = []
+    for spec, default in zip(specs, VPR_BENCH_FOLDERS):
+        files = list_images(root / (spec.folder or default), f"VPR-Bench images in <root>/{default}")
+        travs.append(Traversal(name=spec.name, condition=spec.condition, images=tuple(map(str, files)),
+                               frames=np.arange(len(files), dtype=np.int64)))
+    db, q = travs
+    path = root / VPR_BENCH_GT
+    if not path.is_file():
+        raise DatasetError(f"{path}: VPR-Bench ground truth not found")
+    try:
+        rows = np.load(path, allow_pickle=True)  # an object array: the format VPR-Bench writes
+    except Exception as err:
+        raise DatasetError(f"{path}: cannot be read as a .npy file ({err})") from None
+    matrix = np.zeros((len(q), len(db)), dtype=bool)
+    for row in rows:
+        try:
+            qi, refs = int(row[0]), np.atleast_1d(np.asarray(row[1], dtype=np.int64))
+        except (TypeError, ValueError, IndexError):
+            raise DatasetError(f"{path}: rows must be [query_index, [reference indices]], found {row!r}") from None
+        if not 0 <= qi < len(q) or (refs.size and not (0 <= refs.min() and refs.max() < len(db))):
+            raise DatasetError(
+                f"{path}: row {[qi, refs.tolist()]} indexes outside {len(q)} queries / {len(db)} references "
+                f"of {root / (specs[1].folder or 'query')} and {root / (specs[0].folder or 'ref')}"
+            )
+        matrix[qi, refs] = True
+    return travs, [GroundTruth.checked(db, q, matrix, str(path))]
