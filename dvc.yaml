@@ -113,6 +113,8 @@ stages:
       - train.seed
       - train.eval_every
       - train.fast
+      - train.device
+      - train.processes
       - features.jitter_copies
     outs:
       - data/models/${item.backbone}_${item.d1}-${item.d2}-${item.d3}_${item.variant}:
@@ -141,6 +143,7 @@ stages:
       - src/caevpr/params.py
       - src/caevpr/baselines.py
       - src/caevpr/features.py
+      - src/caevpr/retrieval.py
       - src/caevpr/train.py
       - src/caevpr/split.py
       - src/caevpr/io.py

@@ -66,6 +66,8 @@ train:                       # one CAE per combination of the lists below (a DVC
   seed: 43                   # the authors' code
   eval_every: 3              # validation Recall@1/5 every 3 epochs (the authors' code: 5)
   fast: true                 # bf16 autocast for the CAE (false: fp32)
+  device: auto               # cuda when visible, else cpu
+  processes: 1               # > 1: DistributedDataParallel under torchrun (one per GPU; SyncBatchNorm on CUDA)
 
 evaluate:                    # every descriptor scored on every test pair (one DVC stage per pair)
   recall_at: [1, 5, 10, 20]  # the paper: 1, 5, 10; the authors' code also 20

@@ -65,6 +65,8 @@ train:
   seed: 43
   eval_every: 5
   fast: true
+  device: auto
+  processes: 1               # > 1: DistributedDataParallel under torchrun (the authors trained on several GPUs)
 
 evaluate:                    # every descriptor scored on every test pair (one DVC stage per pair)
   recall_at: [1, 5, 10, 20]  # the paper: 1, 5, 10; the authors' code also 20

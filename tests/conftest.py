@@ -1,11 +1,17 @@
 """Shared fixtures: the repository root, the real data beside it, and a RobotCar-layout writer."""
 from __future__ import annotations
 
+import os
+import shutil
+import subprocess
+import sys
 from pathlib import Path
+from typing import Callable
 
 import cv2
 import numpy as np
 import pytest
+import yaml
 
 from caevpr.images import mosaic_gbrg
 from caevpr.robotcar import IMAGE_DIR, INS_FILE, write_ins
@@ -48,3 +54,30 @@ def write_sdk_run(root: Path, name: str, n: int = 5, seed: int = 0, gps_margin_u
     north = np.full(len(ins_t), 5_735_000.0)
     write_ins(run / INS_FILE, ins_t, east, north)
     return ts, images, ins_t, east, north
+
+
+def dvc(cwd: Path, *args: str) -> str:
+    """Run `dvc <args>` in `cwd` with this interpreter's environment; fail the test with its log on error."""
+    env = dict(os.environ, PATH=f"{Path(sys.executable).parent}{os.pathsep}{os.environ['PATH']}")
+    out = subprocess.run([sys.executable, "-m", "dvc", *args], cwd=cwd, env=env, capture_output=True, text=True)
+    assert out.returncode == 0, f"dvc {' '.join(args)} failed:\n{out.stdout}\n{out.stderr}"
+    return out.stdout + out.stderr
+
+
+def copy_repo(dst: Path, edit: Callable[[dict], None], params_file: str = "params.yaml") -> Path:
+    """Copy the repository's tracked and untracked-unignored files (no results) into `dst` as a fresh git
+    repository, with `params_file` (edited by `edit`) as its params.yaml, committed (dvc exp run needs it)."""
+    files = subprocess.run(["git", "ls-files", "-co", "--exclude-standard"], cwd=ROOT, capture_output=True, text=True, check=True).stdout.split()
+    for f in files:
+        if f.startswith("reports/") or f == "dvc.lock" or not (ROOT / f).is_file():
+            continue
+        (dst / f).parent.mkdir(parents=True, exist_ok=True)
+        shutil.copy2(ROOT / f, dst / f)
+    subprocess.run(["git", "init", "-q"], cwd=dst, check=True)
+    p = yaml.safe_load((ROOT / params_file).read_text())
+    edit(p)
+    (dst / "params.yaml").write_text(yaml.safe_dump(p, sort_keys=False))
+    git = ["git", "-c", "user.name=test", "-c", "user.email=test@example.com"]
+    subprocess.run([*git, "add", "-A"], cwd=dst, check=True)
+    subprocess.run([*git, "commit", "-q", "-m", "test copy"], cwd=dst, check=True)
+    return dst

@@ -11,6 +11,7 @@ from caevpr import baselines as BL
 from caevpr import evaluate as E
 from caevpr import report as RP
 from caevpr import train as T
+from conftest import ROOT
 from test_train import CFG, _params, _run, _world
 
 
@@ -56,7 +57,7 @@ def test_evaluation_and_report_from_saved_results(tmp_path):
     assert raw.recall[1] > 0.9  # the synthetic places are easy for the raw map
     assert raw.distances.true_counts.sum() == sum(len(p) for p in pair.positives)
     assert raw.distances.true_counts.sum() + raw.distances.false_counts.sum() == pair.n_queries * len(pair.database)
-    missing = [E.Method("netvlad", "vgg16", 4096, available=False, missing="a checkpoint")]
+    missing = [E.Method("netvlad", "vgg16", 4096, missing="a checkpoint")]
     E.write_results(pair, results, missing, tmp_path / "eval" / pair.name, tmp_path / "plots" / pair.name,
                     tmp_path / "metrics.json")
     assert (tmp_path / "plots" / pair.name / "pr" / "raw_synthetic.csv").is_file()
@@ -89,3 +90,20 @@ def test_evaluation_and_report_from_saved_results(tmp_path):
     assert "06_report.html" in (tmp_path / "index.html").read_text()
     with pytest.raises(FileNotFoundError, match="run dvc repro"):
         RP.load(tmp_path / "eval", tmp_path / "plots", ["nope"])
+
+
+@pytest.mark.parametrize("config", ["params.yaml", "configs/paper.yaml"])
+def test_listed_cae_dimensions_are_those_of_the_models(config):
+    from caevpr import params
+    from caevpr.backbones import output_shape
+    from caevpr.cae import CAE, CAEConfig
+
+    P = params.load(ROOT / config)
+    available, _ = E.methods(P)
+    caes = [m for m in available if m.kind == "cae"]
+    assert len(caes) == len(P.train.backbones) * len(P.train.d3) * len(P.train.variants)
+    for m in caes[:: max(1, len(caes) // 6)]:
+        widths, variant = m.config.split("_")[-2:]
+        d1, d2, d3 = map(int, widths.split("-"))
+        shape = output_shape(m.backbone, P.features.height, P.features.width)
+        assert m.dim == CAE(CAEConfig(shape, d1, d2, d3, variant)).dim

@@ -101,3 +101,31 @@ def test_report_pair_must_be_a_configured_pair(raw):
     raw["report"]["ablation_pair"] = "night__sun"
     with pytest.raises(ParamsError, match=r"report\.ablation_pair='night__sun' is not a pair"):
         parse(raw)
+
+
+def test_frame_window_is_an_integer_or_lo_hi(raw):
+    raw["split"]["frame_window"] = [-3, 2]
+    assert params.parse(copy.deepcopy(raw)).split.frame_window == (-3, 2)
+    for bad, said in (([2, 3], "lo <= 0 <= hi"), (-1, ">= 0"), ([1], "lo <= 0 <= hi"), ("two", "integer or [lo, hi]")):
+        raw["split"]["frame_window"] = bad
+        msg = _error(raw)
+        assert "split.frame_window" in msg and said in msg, msg
+
+
+def test_test_datasets_share_no_traversal_names_and_pairs_stay_within_a_dataset(raw):
+    extra = {"kind": "uacampus", "root": "datasets/uacampus", "traversals": [{"name": "night", "condition": "night"},
+                                                                           {"name": "day", "condition": "day"}]}
+    raw["data"]["test_datasets"] = [extra]
+    msg = _error(copy.deepcopy(raw))  # 'night' is also a demo traversal
+    assert "traversal names must be unique" in msg and "night" in msg
+    extra["traversals"][0]["name"] = "campus_night"
+    raw["split"]["pairs"].append({"database": "campus_night", "query": "day"})
+    assert params.parse(copy.deepcopy(raw)).data.test_datasets[0].kind == "uacampus"
+    raw["split"]["pairs"].append({"database": "sun_cloud", "query": "day"})
+    msg = _error(raw)
+    assert "split.pairs[5]" in msg and "must come from the same dataset" in msg
+
+
+def test_traversal_names_must_be_usable_in_file_names(raw):
+    raw["data"]["traversals"][0]["name"] = "sun/cloud"
+    assert "data.traversals.0.name" in _error(raw)

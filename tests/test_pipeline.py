@@ -1,46 +1,23 @@
 """`dvc repro` end to end on a tiny demo town, in a temporary copy of the repository."""
 import json
-import os
-import shutil
-import subprocess
-import sys
-from pathlib import Path
 
 import pandas as pd
 import pytest
 import yaml
 
-from conftest import ROOT
+from conftest import copy_repo, dvc
 
 pytestmark = pytest.mark.pipeline
 
 
-def _dvc(cwd, *args):
-    env = dict(os.environ, PATH=f"{Path(sys.executable).parent}{os.pathsep}{os.environ['PATH']}")
-    out = subprocess.run([sys.executable, "-m", "dvc", *args], cwd=cwd, env=env, capture_output=True, text=True)
-    assert out.returncode == 0, f"dvc {' '.join(args)} failed:\n{out.stdout}\n{out.stderr}"
-    return out.stdout + out.stderr
-
-
 @pytest.fixture(scope="module")
 def repo(tmp_path_factory):
-    dst = tmp_path_factory.mktemp("repo")
-    files = subprocess.run(["git", "ls-files", "-co", "--exclude-standard"], cwd=ROOT, capture_output=True, text=True, check=True).stdout.split()
-    for f in files:
-        if f.startswith("reports/") or f == "dvc.lock" or not (ROOT / f).is_file():
-            continue
-        (dst / f).parent.mkdir(parents=True, exist_ok=True)
-        shutil.copy2(ROOT / f, dst / f)
-    subprocess.run(["git", "init", "-q"], cwd=dst, check=True)
-    git = ["git", "-c", "user.name=test", "-c", "user.email=test@example.com"]
-    p = yaml.safe_load((dst / "params.yaml").read_text())
-    p["demo"].update(blocks=5, block_m=60.0, route_m=600.0, frame_m=10.0, width=96, height=72)
-    p["features"].update(height=256, width=192, batch_size=8)  # lite0: a 16x12 map, the CAE's smallest grid family
-    p["train"].update(d1=[8], d2=[8], d3=[4], epochs=2, batch_size=16, eval_every=1)
-    (dst / "params.yaml").write_text(yaml.safe_dump(p, sort_keys=False))
-    subprocess.run([*git, "add", "-A"], cwd=dst, check=True)
-    subprocess.run([*git, "commit", "-q", "-m", "tiny"], cwd=dst, check=True)  # dvc exp run needs a commit
-    return dst
+    def tiny(p):
+        p["demo"].update(blocks=5, block_m=60.0, route_m=600.0, frame_m=10.0, width=96, height=72)
+        p["features"].update(height=256, width=192, batch_size=8)  # lite0: a 16x12 map, the CAE's smallest grid family
+        p["train"].update(d1=[8], d2=[8], d3=[4], epochs=2, batch_size=16, eval_every=1)
+
+    return copy_repo(tmp_path_factory.mktemp("repo"), tiny)
 
 
 STAGES = ("demo", "split", "features", "train@efficientnet_lite0-8-8-4-c1", "baselines", "evaluate@0", "evaluate@3", "report")
@@ -49,7 +26,7 @@ CONFIG = "efficientnet_lite0_8-8-4_c1"
 
 
 def test_repro_runs_every_stage_then_is_a_no_op(repo):
-    log = _dvc(repo, "repro")
+    log = dvc(repo, "repro")
     for stage in STAGES:
         assert f"Running stage '{stage}'" in log
     for f in ("reports/00_demo.ipynb", "reports/00_demo.html", "reports/01_split.html",
@@ -69,7 +46,7 @@ def test_repro_runs_every_stage_then_is_a_no_op(repo):
     assert json.loads((repo / STORE / "snow/index.json").read_text())["shape"][1:] == [112, 16, 12]
     summary = json.loads((repo / f"reports/metrics/train_{CONFIG}.json").read_text())
     assert summary["epochs"] == 2 and summary["dim"] == 4 * 1 * 1 and 0 <= summary["val_r1"] <= 1
-    shown = _dvc(repo, "metrics", "show")
+    shown = dvc(repo, "metrics", "show")
     assert f"train_{CONFIG}.json" in shown and "val_r1" in shown and "eval_night__snow.json" in shown
     scores = json.loads((repo / "reports/eval/night__snow/metrics.json").read_text())
     assert {"raw efficientnet_lite0", "gem efficientnet_lite0", "pca_whiten efficientnet_lite0 256",
@@ -77,7 +54,7 @@ def test_repro_runs_every_stage_then_is_a_no_op(repo):
     assert all(0 <= m["R@1"] <= m["R@5"] <= m["R@10"] <= 1 for m in scores["methods"].values())
     assert "not available: needs a Pitts30k NetVLAD checkpoint" in json.dumps(scores["not available"])
     assert "OursE 8-8-4 c1 (4-d)" in (repo / "reports/tables/table3_results.md").read_text()
-    again = _dvc(repo, "repro")
+    again = dvc(repo, "repro")
     assert "Running stage" not in again and "up to date" in again
 
 
@@ -85,13 +62,13 @@ def test_changing_a_split_parameter_reruns_the_split_and_what_follows_it(repo):
     p = yaml.safe_load((repo / "params.yaml").read_text())
     p["split"]["buffer_m"] = 27.0
     (repo / "params.yaml").write_text(yaml.safe_dump(p, sort_keys=False))
-    log = _dvc(repo, "repro")
+    log = dvc(repo, "repro")
     assert "Running stage 'split'" in log and "Running stage 'features'" in log
     assert "Running stage 'demo'" not in log
 
 
 def test_an_experiment_with_another_d3_trains_only_that_configuration(repo):
-    log = _dvc(repo, "exp", "run", "-S", "train.d3=[4,6]")
+    log = dvc(repo, "exp", "run", "-S", "train.d3=[4,6]")
     assert "Running stage 'train@efficientnet_lite0-8-8-6-c1'" in log and "Running stage 'report'" in log
     assert "Running stage 'train@efficientnet_lite0-8-8-4-c1'" not in log and "Running stage 'features'" not in log
     assert "OursE 8-8-6 c1 (6-d)" in (repo / "reports/tables/table3_results.md").read_text()
@@ -102,7 +79,7 @@ def test_adding_a_backbone_computes_only_its_stores(repo):
     p = yaml.safe_load((repo / "params.yaml").read_text())
     p["features"]["backbones"].append({"name": "alexnet", "weights": "random"})
     (repo / "params.yaml").write_text(yaml.safe_dump(p, sort_keys=False))
-    log = _dvc(repo, "repro")
+    log = dvc(repo, "repro")
     assert "Running stage 'features'" in log and "Running stage 'split'" not in log
     assert (repo / "data/features/alexnet-256x192/night/maps.npy").is_file()
     assert "Running stage 'train" not in log  # its stores did not change

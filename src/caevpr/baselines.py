@@ -15,6 +15,7 @@ import torch
 from sklearn.decomposition import IncrementalPCA
 
 from .io import atomic_write
+from .retrieval import l2_normalise
 
 POOLINGS = ("gem", "max", "avg")
 
@@ -35,8 +36,7 @@ def pool(maps: np.ndarray, how: str, p: float = 3.0) -> np.ndarray:
 
 
 def _flat_normalised(maps: np.ndarray) -> np.ndarray:
-    v = np.asarray(maps, dtype=np.float32).reshape(len(maps), -1)
-    return v / np.maximum(np.linalg.norm(v, axis=1, keepdims=True), 1e-12)
+    return l2_normalise(np.asarray(maps).reshape(len(maps), -1))
 
 
 @dataclass(frozen=True)
@@ -56,7 +56,7 @@ class PCAModel:
         z = (_flat_normalised(maps) - self.mean) @ self.components.T
         if whiten:
             z = z / np.sqrt(self.explained_variance + 1e-9)
-        return z / np.maximum(np.linalg.norm(z, axis=1, keepdims=True), 1e-12)
+        return l2_normalise(z)
 
     def save(self, path: str | Path) -> None:
         with atomic_write(path) as tmp:

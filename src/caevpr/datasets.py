@@ -41,7 +41,8 @@ def _nordland(root: Path, specs) -> Reading:
 
 
 def _uacampus(root: Path, specs) -> Reading:
-    return Reading(*uacampus.read(root, specs))
+    travs, gt = uacampus.read(root, specs)
+    return Reading(travs, ground_truth=gt)
 
 
 def _utm_folders(root: Path, specs) -> Reading:
@@ -49,7 +50,8 @@ def _utm_folders(root: Path, specs) -> Reading:
 
 
 def _vpr_bench(root: Path, specs) -> Reading:
-    return Reading(*interchange.read_vpr_bench(root, specs))
+    travs, gt = interchange.read_vpr_bench(root, specs)
+    return Reading(travs, ground_truth=gt)
 
 
 # data.kind -> reader; each module's docstring describes its layout

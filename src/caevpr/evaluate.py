@@ -31,7 +31,6 @@ class Method:
     backbone: str
     dim: int = 0
     config: str = ""  # CAE configuration name (efficientnet_lite0_128-128-128_c1), or a PCA's requested dimension
-    available: bool = True
     missing: str = ""  # what an unavailable method needs
 
     @property
@@ -172,7 +171,7 @@ def methods(P) -> tuple[list[Method], list[Method]]:
     from itertools import product
 
     from .backbones import output_shape
-    from .cae import CAE, CAEConfig
+    from .cae import encoder_grids, plan_for
     from .train import TrainConfig
 
     fp, ep, tp = P.features, P.evaluate, P.train
@@ -186,14 +185,15 @@ def methods(P) -> tuple[list[Method], list[Method]]:
         if bp.name in tp.backbones:
             for d1, d2, d3, v in product(tp.d1, tp.d2, tp.d3, tp.variants):
                 cfg = TrainConfig(bp.name, d1, d2, d3, v)
-                dim = CAE(CAEConfig((c, h, w), d1, d2, d3, v)).dim
+                gh, gw = encoder_grids((h, w), plan_for((h, w), v))[-1]
+                dim = d3 * gh * gw
                 out.append(Method("cae", bp.name, dim, config=cfg.name))
     vgg = next((b for b in fp.backbones if b.name == "vgg16"), None)
     if ep.netvlad is None:
-        missing.append(Method("netvlad", "vgg16", NETVLAD_DIM, available=False,
+        missing.append(Method("netvlad", "vgg16", NETVLAD_DIM,
                               missing="a Pitts30k NetVLAD checkpoint (evaluate.netvlad), e.g. OpenIBL's vgg16_netvlad"))
     elif vgg is None or vgg.weights != ep.netvlad:
-        missing.append(Method("netvlad", "vgg16", NETVLAD_DIM, available=False,
+        missing.append(Method("netvlad", "vgg16", NETVLAD_DIM,
                               missing=f"vgg16 in features.backbones with weights: {ep.netvlad} (NetVLAD's own backbone)"))
     else:
         out.append(Method("netvlad", "vgg16", NETVLAD_DIM, config=str(NETVLAD_DIM)))

@@ -87,10 +87,12 @@ def read(root: Path, specs) -> list[Traversal]:
     live = by_folder.get("live") if csv.is_file() else None
     numbers = {name: np.asarray([frame_number(p) for p in fs], dtype=np.int64)
                for name, fs in files.items() if name != live}
+    folder_of = {s.name: root / (s.folder or s.name) for s in specs}
     for name, n in numbers.items():
-        if len(np.unique(n)) != len(n):
-            dup = n[np.flatnonzero(np.diff(np.sort(n)) == 0)[0]]
-            raise DatasetError(f"{root / name}: two images carry frame number {dup}; each frame must appear once")
+        ordered = np.sort(n)
+        repeats = ordered[1:][np.diff(ordered) == 0]
+        if len(repeats):
+            raise DatasetError(f"{folder_of[name]}: two images carry frame number {repeats[0]}; each frame must appear once")
     union = np.unique(np.concatenate(list(numbers.values())))
     step = reduce(math.gcd, np.diff(union).tolist(), 0) or 1
     frames = {name: (n - union[0]) // step for name, n in numbers.items()}

@@ -207,6 +207,8 @@ class TrainParams(_Section):
     seed: int = Field(ge=0)
     eval_every: int = Field(ge=1, description="validation Recall@1/5 every this many epochs")
     fast: bool = Field(description="bfloat16 autocast for the CAE's forward pass")
+    device: Literal["auto", "cpu", "cuda"] = "auto"
+    processes: int = Field(default=1, ge=1, le=1024, description="> 1: DistributedDataParallel in this many processes (torchrun)")
 
     @field_validator("d1", "d2", "d3")
     @classmethod

@@ -13,6 +13,12 @@ import numpy as np
 import torch
 
 
+def l2_normalise(rows: np.ndarray) -> np.ndarray:
+    """Each row of a 2-D array scaled to unit length, as float32 (all-zero rows stay zero)."""
+    v = np.asarray(rows, dtype=np.float32)
+    return v / np.maximum(np.linalg.norm(v, axis=1, keepdims=True), 1e-12)
+
+
 class Descriptors(Protocol):
     """Rows of L2-normalised descriptors, read a chunk at a time."""
 
@@ -28,8 +34,7 @@ class InMemory:
     values: np.ndarray
 
     def __post_init__(self):
-        v = np.asarray(self.values, dtype=np.float32)
-        object.__setattr__(self, "values", v / np.maximum(np.linalg.norm(v, axis=1, keepdims=True), 1e-12))
+        object.__setattr__(self, "values", l2_normalise(self.values))
 
     def __len__(self) -> int:
         return len(self.values)
@@ -50,8 +55,7 @@ class RawMaps:
         return len(self.rows)
 
     def chunk(self, start: int, stop: int) -> np.ndarray:
-        v = self.store.read(self.rows[start:stop]).reshape(stop - start, -1).astype(np.float32)
-        return v / np.maximum(np.linalg.norm(v, axis=1, keepdims=True), 1e-12)
+        return l2_normalise(self.store.read(self.rows[start:stop]).reshape(stop - start, -1))
 
 
 @dataclass(frozen=True)

@@ -8,17 +8,22 @@ to the layer-normalised map (the paper).
 """
 from __future__ import annotations
 
+import argparse
 import hashlib
 import json
 import math
+import os
+import subprocess
+import sys
 import time
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Callable
 
 import numpy as np
 import pandas as pd
 import torch
+import torch.distributed as dist
 import torch.nn.functional as F
 from tqdm import tqdm
 
@@ -38,6 +43,38 @@ MAX_LOSS = 100.0
 
 class TrainingDiverged(RuntimeError):
     """The loss became NaN/inf or exploded: the message names the configuration and the epoch."""
+
+
+@dataclass(frozen=True)
+class Ranks:
+    """Where this process stands in a torchrun job: rank 0 of 1 on `device` when run alone."""
+
+    rank: int = 0
+    world: int = 1
+    device: torch.device = field(default_factory=lambda: torch.device("cpu"))
+
+    @classmethod
+    def current(cls, device: str = "auto") -> "Ranks":
+        cuda = device == "cuda" or (device == "auto" and torch.cuda.is_available())
+        if not (dist.is_available() and dist.is_initialized()):
+            return cls(device=torch.device("cuda" if cuda else "cpu"))
+        local = int(os.environ.get("LOCAL_RANK", 0))
+        return cls(dist.get_rank(), dist.get_world_size(), torch.device(f"cuda:{local}" if cuda else "cpu"))
+
+    @property
+    def lead(self) -> bool:
+        return self.rank == 0
+
+    def barrier(self) -> None:
+        if self.world > 1:
+            dist.barrier()
+
+    def total(self, *values: float) -> list[float]:
+        """Sums of `values` over all processes (the values themselves when alone)."""
+        t = torch.tensor(values, dtype=torch.float64)
+        if self.world > 1:
+            dist.all_reduce(t)
+        return t.tolist()
 
 
 @dataclass(frozen=True)
@@ -116,9 +153,10 @@ def epoch_order(n: int, seed: int, epoch: int) -> np.ndarray:
 def describe(model: CAE, stores: dict[str, FeatureStore], traversal, batch_size: int = 256) -> np.ndarray:
     """CAE descriptors of a traversal's images, (N, dim) float32, L2-normalised."""
     model.eval()
+    device = next(model.parameters()).device
     store = stores[traversal.name]
     rows = store.rows(traversal.images)
-    out = [model.describe(torch.from_numpy(store.read(rows[a:a + batch_size])).float()).numpy()
+    out = [model.describe(torch.from_numpy(store.read(rows[a:a + batch_size])).float().to(device)).cpu().numpy()
            for a in range(0, len(rows), batch_size)]
     return np.concatenate(out)
 
@@ -139,9 +177,10 @@ def raw_recall(stores: dict[str, FeatureStore], pair: EvalPair, ns=(1, 5)) -> di
 @torch.no_grad()
 def reconstruction_loss(model: CAE, maps: MapSet, batch_size: int) -> float:
     model.eval()
+    device = next(model.parameters()).device
     total = 0.0
     for a in range(0, len(maps), batch_size):
-        recon, target = model(maps.read(np.arange(a, min(a + batch_size, len(maps)))))
+        recon, target = model(maps.read(np.arange(a, min(a + batch_size, len(maps)))).to(device))
         total += F.mse_loss(recon, target, reduction="sum").item() / target[0].numel()
     return total / len(maps)
 
@@ -176,24 +215,40 @@ def train(
     epoch 0, the untrained encoder) validation Recall@1/5, averaged over `val_pairs`."""
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)
+    ranks = Ranks.current(getattr(tp, "device", "auto"))
+    processes = getattr(tp, "processes", 1)
     identity = {
         "code_version": CODE_VERSION, "config": asdict(cfg), "in_shape": list(train_set.shape), "batch_size": tp.batch_size, "lr": tp.lr,
         "seed": tp.seed, "fast": tp.fast, "train_maps": train_set.fingerprint(), "val_maps": val_set.fingerprint(),
     }
+    if processes > 1:
+        identity["processes"] = processes  # per-process BatchNorm statistics (on the CPU) change the weights
     torch.manual_seed(tp.seed)
-    model = CAE(CAEConfig(tuple(train_set.shape), cfg.d1, cfg.d2, cfg.d3, cfg.variant))
+    model = CAE(CAEConfig(tuple(train_set.shape), cfg.d1, cfg.d2, cfg.d3, cfg.variant)).to(ranks.device)
     opt = torch.optim.Adam(model.parameters(), lr=tp.lr, betas=(0.9, 0.999), weight_decay=0.0)
     history, start, best = [], 0, None
     state_file = folder / STATE
     if state_file.is_file():
-        state = torch.load(state_file, map_location="cpu", weights_only=True)
+        state = torch.load(state_file, map_location=ranks.device, weights_only=True)
         if state["identity"] == identity and state["epoch"] <= tp.epochs:
             model.load_state_dict(state["model"])
             opt.load_state_dict(state["optimizer"])
             history, start, best = state["history"], state["epoch"], state["best"]
-            print(f"resuming {cfg.name} after epoch {start} of {tp.epochs}")
-        else:
+            if ranks.lead:
+                print(f"resuming {cfg.name} after epoch {start} of {tp.epochs}")
+        elif ranks.lead:
             print(f"{state_file}: checkpoint of another setting (or more epochs); training from scratch")
+    if start < tp.epochs and processes != ranks.world:
+        raise RuntimeError(
+            f"{cfg.name}: train.processes = {processes} but this is {ranks.world} process(es); run it with "
+            f"`torchrun --nproc_per_node {processes} -m caevpr.train ...` (the train stage does so itself)"
+        )
+    net = model
+    if ranks.world > 1:
+        if ranks.device.type == "cuda":
+            net = torch.nn.SyncBatchNorm.convert_sync_batchnorm(net)
+        net = torch.nn.parallel.DistributedDataParallel(net, device_ids=[ranks.device] if ranks.device.type == "cuda" else None)
+        model = net.module
 
     def evaluate(epoch: int, train_loss: float, seconds: float) -> dict:
         row = {"epoch": epoch, "train_loss": train_loss, "val_loss": reconstruction_loss(model, val_set, tp.batch_size),
@@ -204,38 +259,45 @@ def train(
             row["val_r5"] = float(np.mean([x[5] for x in r]))
         return row
 
-    if start == 0 and not history:
+    if start == 0 and not history and ranks.lead:
         history.append(evaluate(0, math.nan, 0.0))
-    autocast = dict(device_type="cpu", dtype=torch.bfloat16, enabled=tp.fast)
+    autocast = dict(device_type=ranks.device.type, dtype=torch.bfloat16, enabled=tp.fast)
     for epoch in range(start + 1, tp.epochs + 1):
         started = time.perf_counter()
-        model.train()
+        net.train()
         order = epoch_order(len(train_set), tp.seed, epoch)
-        losses, sizes = [], []
-        for a in tqdm(range(0, len(order), tp.batch_size), desc=f"{cfg.name} epoch {epoch}/{tp.epochs}", leave=False):
-            idx = order[a:a + tp.batch_size]
+        total, count = 0.0, 0
+        batches = range(0, len(order), tp.batch_size)
+        for a in tqdm(batches, desc=f"{cfg.name} epoch {epoch}/{tp.epochs}", leave=False, disable=not ranks.lead):
+            idx = order[a:a + tp.batch_size][ranks.rank::ranks.world]  # this process's share of the global batch
+            if len(order[a:a + tp.batch_size]) < ranks.world:
+                continue  # a last batch too small to give every process a sample
             with torch.autocast(**autocast):
-                recon, target = model(train_set.read(idx))
+                recon, target = net(train_set.read(idx).to(ranks.device))
                 loss = F.mse_loss(recon.float(), target)
-            if not torch.isfinite(loss) or loss.item() > MAX_LOSS:
+            batch_sum, batch_n = ranks.total(loss.item() * len(idx), len(idx))
+            if not math.isfinite(batch_sum) or batch_sum / batch_n > MAX_LOSS:
                 raise TrainingDiverged(
-                    f"{cfg.name}: training loss became {loss.item():.4g} at epoch {epoch}, batch {a // tp.batch_size} "
+                    f"{cfg.name}: training loss became {batch_sum / batch_n:.4g} at epoch {epoch}, batch {a // tp.batch_size} "
                     f"(limit {MAX_LOSS}); lower train.lr or check the feature store for bad values"
                 )
             opt.zero_grad(set_to_none=True)
             loss.backward()
             opt.step()
-            losses.append(loss.item())
-            sizes.append(len(idx))
-        row = evaluate(epoch, float(np.average(losses, weights=sizes)), time.perf_counter() - started)
-        history.append(row)
-        if not math.isnan(row["val_r1"]) and (best is None or row["val_r1"] > best["val_r1"]):
-            best = {"epoch": epoch, "val_r1": row["val_r1"], "val_r5": row["val_r5"]}
-            _save({"config": asdict(cfg), "epoch": epoch, "model": model.state_dict()}, folder / BEST)
-        _save({"identity": identity, "epoch": epoch, "model": model.state_dict(), "optimizer": opt.state_dict(),
-               "history": history, "best": best}, state_file)
-        if progress:
-            progress(row)
+            total, count = total + batch_sum, count + int(batch_n)
+        if ranks.lead:
+            row = evaluate(epoch, total / count, time.perf_counter() - started)
+            history.append(row)
+            if not math.isnan(row["val_r1"]) and (best is None or row["val_r1"] > best["val_r1"]):
+                best = {"epoch": epoch, "val_r1": row["val_r1"], "val_r5": row["val_r5"]}
+                _save({"config": asdict(cfg), "epoch": epoch, "model": model.state_dict()}, folder / BEST)
+            _save({"identity": identity, "epoch": epoch, "model": model.state_dict(), "optimizer": opt.state_dict(),
+                   "history": history, "best": best}, state_file)
+            if progress:
+                progress(row)
+        ranks.barrier()
+    if not ranks.lead:
+        return Result(history=pd.DataFrame(), folder=folder, summary={})
     _save({"config": asdict(cfg), "epoch": tp.epochs, "model": model.state_dict()}, folder / LAST)
     hist = pd.DataFrame(history)
     raw = [raw_recall(stores, p) for p in val_pairs]
@@ -249,8 +311,7 @@ def train(
         "untrained_val_r1": float(evaluated["val_r1"].iloc[0]),
         "raw_val_r1": float(np.mean([r[1] for r in raw])), "raw_val_r5": float(np.mean([r[5] for r in raw])),
         "best_epoch": best["epoch"] if best else 0, "best_val_r1": best["val_r1"] if best else float("nan"),
-        "train_seconds": float(hist["seconds"].sum()),
-    }
+    }  # no timing here: the metrics of two identical runs are byte-identical (seconds per epoch: the history)
     return Result(history=hist, folder=folder, summary=summary)
 
 
@@ -269,3 +330,72 @@ def write_reports(result: Result, metrics_file: str | Path, history_file: str | 
         Path(tmp).write_text(json.dumps(result.summary, indent=1))
     with atomic_write(history_file) as tmp:
         result.history.to_csv(tmp, index=False, float_format="%.6g")
+
+
+# ---------------------------------------------------------------- one configuration, from the pipeline's files
+
+@dataclass
+class Inputs:
+    """What training one configuration reads: its maps, the validation pairs and the stores behind them."""
+
+    train_set: MapSet
+    val_set: MapSet
+    val_pairs: list[EvalPair]
+    stores: dict[str, FeatureStore]
+
+
+def inputs(P, cfg: TrainConfig, split_dir: str | Path = "data/split", features_dir: str | Path = "data/features") -> Inputs:
+    """Open the split and the configuration's backbone stores as the train stage does."""
+    from . import features, split
+
+    bp = next(b for b in P.features.backbones if b.name == cfg.backbone)
+    s = split.load(split_dir)
+    stores = features.open_stores(features_dir, bp, P.features, features.store_names(s, P.features.jitter_copies))
+    return Inputs(region_set(s, stores, "train"), region_set(s, stores, "val"),
+                  [p for p in s.pairs if p.region == "val"], stores)
+
+
+def launch(processes: int, params_path: str, cfg: TrainConfig, split_dir, features_dir, models_dir) -> None:
+    """Train `cfg` in `processes` processes with torchrun (what the train stage does when train.processes > 1)."""
+    cmd = [sys.executable, "-m", "torch.distributed.run", "--standalone", f"--nproc_per_node={processes}",
+           "-m", "caevpr.train", "--params", str(params_path), "--backbone", cfg.backbone, "--d1", str(cfg.d1),
+           "--d2", str(cfg.d2), "--d3", str(cfg.d3), "--variant", cfg.variant, "--split", str(split_dir),
+           "--features", str(features_dir), "--models", str(models_dir)]
+    print(" ".join(cmd[2:]), flush=True)
+    subprocess.run(cmd, check=True)
+
+
+def main(argv: list[str] | None = None) -> int:
+    """`python -m caevpr.train ...` alone, or `torchrun --nproc_per_node N -m caevpr.train ...`: train one
+    configuration into <models>/<config>/ (the train stage then finds it complete and only reports it)."""
+    from . import params
+
+    ap = argparse.ArgumentParser(description=main.__doc__.splitlines()[0])
+    ap.add_argument("--params", default="params.yaml")
+    ap.add_argument("--backbone", required=True)
+    ap.add_argument("--d1", type=int, required=True)
+    ap.add_argument("--d2", type=int, required=True)
+    ap.add_argument("--d3", type=int, required=True)
+    ap.add_argument("--variant", default="c1")
+    ap.add_argument("--split", default="data/split")
+    ap.add_argument("--features", default="data/features")
+    ap.add_argument("--models", default="data/models")
+    args = ap.parse_args(argv)
+    P = params.load(args.params)
+    if "WORLD_SIZE" in os.environ and int(os.environ["WORLD_SIZE"]) > 1:
+        cuda = P.train.device == "cuda" or (P.train.device == "auto" and torch.cuda.is_available())
+        if cuda:
+            torch.cuda.set_device(int(os.environ.get("LOCAL_RANK", 0)))
+        dist.init_process_group("nccl" if cuda else "gloo")
+    cfg = TrainConfig(args.backbone, args.d1, args.d2, args.d3, args.variant)
+    data = inputs(P, cfg, args.split, args.features)
+    result = train(cfg, P.train, data.train_set, data.val_set, data.val_pairs, data.stores, Path(args.models) / cfg.name)
+    if dist.is_initialized():
+        dist.destroy_process_group()
+    if result.summary:
+        print(json.dumps(result.summary, indent=1))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
