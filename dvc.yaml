@@ -20,6 +20,8 @@ stages:
           cache: false
       - reports/00_demo.html:
           cache: false
+      - reports/provenance/00_demo.json:
+          cache: false
 
   split:
     cmd: python -m caevpr.notebook notebooks/01_split.ipynb
@@ -46,6 +48,8 @@ stages:
       - reports/01_split.ipynb:
           cache: false
       - reports/01_split.html:
+          cache: false
+      - reports/provenance/01_split.json:
           cache: false
       - reports/figures/fig4_route_split.png:
           cache: false
@@ -78,6 +82,8 @@ stages:
       - reports/02_features.ipynb:
           cache: false
       - reports/02_features.html:
+          cache: false
+      - reports/provenance/02_features.json:
           cache: false
 
   train:
@@ -123,6 +129,8 @@ stages:
           cache: false
       - reports/03_train_${item.backbone}_${item.d1}-${item.d2}-${item.d3}_${item.variant}.html:
           cache: false
+      - reports/provenance/03_train_${item.backbone}_${item.d1}-${item.d2}-${item.d3}_${item.variant}.json:
+          cache: false
       - reports/figures/train_${item.backbone}_${item.d1}-${item.d2}-${item.d3}_${item.variant}.pdf:
           cache: false
       - reports/metrics/train_${item.backbone}_${item.d1}-${item.d2}-${item.d3}_${item.variant}.json:
@@ -156,6 +164,8 @@ stages:
       - reports/04_baselines.ipynb:
           cache: false
       - reports/04_baselines.html:
+          cache: false
+      - reports/provenance/04_baselines.json:
           cache: false
 
   evaluate:
@@ -196,6 +206,8 @@ stages:
             cache: false
         - reports/05_evaluate_${item.database}__${item.query}.html:
             cache: false
+        - reports/provenance/05_evaluate_${item.database}__${item.query}.json:
+            cache: false
       metrics:
         - reports/metrics/eval_${item.database}__${item.query}.json:
             cache: false
@@ -234,6 +246,8 @@ stages:
       - reports/06_report.ipynb:
           cache: false
       - reports/06_report.html:
+          cache: false
+      - reports/provenance/06_report.json:
           cache: false
       - reports/tables/table2_ablation.md:
           cache: false

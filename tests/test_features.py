@@ -157,3 +157,34 @@ def test_jittered_copies_differ_from_the_images_and_repeat_exactly(tmp_path, lit
     assert not np.array_equal(one.read(np.arange(4)), two.read(np.arange(4)))
     with pytest.raises(F.StaleStoreError, match="jitter"):
         F.open_store(one.path, plain.index)
+
+
+PART_RUN = """
+import sys
+from caevpr import backbones as B, features as F
+bb = B.load_backbone("efficientnet_lite0")
+i, n = map(int, sys.argv[2].split("/"))
+assert F.extract(bb, sys.argv[3:], sys.argv[1], height=64, width=96, batch_size=2, workers=0, fast=False, part=(i, n)) is None
+"""
+
+
+def test_store_filled_by_two_processes_by_image_range_equals_one_run(tmp_path, lite0):
+    images = _images(tmp_path / "img", 11)
+    target = tmp_path / "parts" / "trav"
+    procs = [subprocess.Popen([sys.executable, "-c", PART_RUN, str(target), f"{i}/2", *images], cwd=ROOT,
+                              stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True) for i in range(2)]
+    for p in procs:
+        out, err = p.communicate(timeout=300)
+        assert p.returncode == 0, err
+    assert not target.exists()  # parts publish nothing
+    calls = []
+    original = lite0.trunk.forward
+    lite0.trunk.forward = lambda x, low=None: calls.append(len(x)) or original(x, low)
+    try:
+        joined = F.extract(lite0, images, target, height=H, width=W, batch_size=2, workers=0, fast=False)
+    finally:
+        del lite0.trunk.forward
+    assert calls == []  # the two parts covered every batch
+    whole = F.extract(lite0, images, tmp_path / "whole" / "trav", height=H, width=W, batch_size=2, workers=0, fast=False)
+    assert (joined.path / F.MAPS).read_bytes() == (whole.path / F.MAPS).read_bytes()
+    assert sorted(p.name for p in joined.path.iterdir()) == [F.INDEX, F.MAPS]

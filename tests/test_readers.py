@@ -283,3 +283,13 @@ def test_paper_config_lists_everything_missing_up_front(tmp_path, capsys):
 def test_ready_configs_are_valid_params(name):
     P = params.load(ROOT / "configs" / f"{name}.yaml")
     assert P.train.epochs >= 40
+
+
+def test_corrupt_image_is_named(tmp_path):
+    from caevpr.images import UnreadableImageError
+
+    _seasons(tmp_path, [1, 2, 3])
+    (tmp_path / "winter" / "images-00002.png").write_bytes(b"this is not a PNG file at all" * 10)
+    with pytest.raises(UnreadableImageError, match=r"winter/images-00002.png: unreadable image"):
+        datasets.open_dataset(_data("nordland", tmp_path, [{"name": "summer", "condition": "summer"},
+                                                           {"name": "winter", "condition": "winter"}]))

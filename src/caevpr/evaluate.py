@@ -17,7 +17,7 @@ import torch
 from . import baselines, metrics, retrieval
 from .data import EvalPair
 from .features import FeatureStore
-from .io import atomic_write
+from .io import atomic_dir, atomic_write
 
 NETVLAD_DIM = 4096  # the paper's NetVLAD row: PCA-whitened to 4096-d
 LETTER = {"alexnet": "A", "alexnet_matconvnet": "A", "vgg16": "V"}  # the paper's OursA / OursV; else OursE
@@ -137,12 +137,8 @@ def write_results(pair: EvalPair, results: list[MethodResult], unavailable: list
         "methods": {r.method.name: r.summary() for r in results},
         "not available": {m.name: f"not available: needs {m.missing}" for m in unavailable},
     }
-    with atomic_write(folder / "metrics.json") as tmp:
-        Path(tmp).write_text(json.dumps(summary, indent=1))
     flat = {r.method.name: {k: round(v, 4) for k, v in r.summary().items() if k.startswith(("AP", "R@")) and "queries" not in k}
             for r in results}
-    with atomic_write(metrics_file) as tmp:
-        Path(tmp).write_text(json.dumps(flat, indent=1))
     tables = {}
     for r in results:
         tables[plots_folder / "pr" / f"{slug(r.method.name)}.csv"] = pd.DataFrame(
@@ -160,9 +156,16 @@ def write_results(pair: EvalPair, results: list[MethodResult], unavailable: list
         "similarity": r.neighbours.similarity.ravel(),
         "correct": [int(j) in gt[i] for i, row in enumerate(r.neighbours.index) for j in row],
     }) for r in results])
-    for path, df in tables.items():
-        with atomic_write(path) as tmp:
-            df.to_csv(tmp, index=False, float_format="%.6g")
+    # both folders are written aside and each renamed into place whole, then the DVC metrics file: a run
+    # killed part-way leaves the previous results (or none), never a mix that looks complete
+    with atomic_dir(folder) as out, atomic_dir(plots_folder) as plots_out:
+        (out / "metrics.json").write_text(json.dumps(summary, indent=1))
+        for path, df in tables.items():
+            target = out / path.relative_to(folder) if path.is_relative_to(folder) else plots_out / path.relative_to(plots_folder)
+            target.parent.mkdir(parents=True, exist_ok=True)
+            df.to_csv(target, index=False, float_format="%.6g")
+    with atomic_write(metrics_file) as tmp:
+        Path(tmp).write_text(json.dumps(flat, indent=1))
 
 
 def methods(P) -> tuple[list[Method], list[Method]]:

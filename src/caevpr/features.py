@@ -9,10 +9,14 @@ bytes; it is renamed into place only when complete.
 """
 from __future__ import annotations
 
+import argparse
+import fcntl
 import json
 import os
 import shutil
+import sys
 import time
+from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Sequence
@@ -229,12 +233,15 @@ def extract(
     device: str = "auto",
     desc: str = "",
     jitter: int = 0,
-) -> FeatureStore:
+    part: tuple[int, int] | None = None,
+) -> FeatureStore | None:
     """Make (or reuse, or resume) the store at `path` for `images`; return it once complete.
 
     Batches are fixed ranges of `batch_size` images, so a resumed run computes exactly the batches an
     uninterrupted run would have, and the bytes are the same. `jitter` = k > 0 stores the k-th
-    colour-jittered copy of the images instead (see `color_jitter`)."""
+    colour-jittered copy of the images instead (see `color_jitter`). `part` = (i, n): compute only the i-th
+    of n contiguous ranges of batches into the shared partial store, and publish nothing (returns None);
+    several processes or GPUs can so fill one store, and a final call without `part` completes it."""
     path = Path(path)
     dev = choose_device(device)
     prec = precision(fast, dev)
@@ -256,21 +263,14 @@ def extract(
     partial = path.with_name(f".{path.name}.partial")
     n = len(images)
     n_batches = -(-n // batch_size)
-    done = None
-    if (partial / INDEX).is_file() and (partial / DONE).is_file():
-        old = json.loads((partial / INDEX).read_text())
-        old_done = np.load(partial / DONE)
-        if old == {**expect, "batch_size": batch_size} and len(old_done) == n_batches:
-            done = old_done
-    if done is None:
-        shutil.rmtree(partial, ignore_errors=True)
-        partial.mkdir(parents=True)
-        _create_npy(partial / MAPS, (n, *shape))
-        (partial / INDEX).write_text(json.dumps({**expect, "batch_size": batch_size}))
-        done = np.zeros(n_batches, dtype=bool)
-        _save_done(partial / DONE, done)
+    with _locked(path):  # processes filling parts of one store agree on its partial folder
+        done = _open_partial(partial, {**expect, "batch_size": batch_size}, (n, *shape), n_batches)
+    mine = DONE if part is None else f"done-part{part[0]}of{part[1]}.npy"
+    wanted = np.ones(n_batches, dtype=bool) if part is None else np.isin(
+        np.arange(n_batches), np.array_split(np.arange(n_batches), part[1])[part[0]])
+    own = done & wanted if part is not None else done
 
-    todo = [list(range(b * batch_size, min((b + 1) * batch_size, n))) for b in np.flatnonzero(~done)]
+    todo = [list(range(b * batch_size, min((b + 1) * batch_size, n))) for b in np.flatnonzero(wanted & ~done)]
     loader = DataLoader(
         _Images(images, image_format, height, width, jitter), batch_sampler=todo, num_workers=workers,
         pin_memory=dev.type == "cuda",
@@ -280,7 +280,6 @@ def extract(
         backbone.trunk.to(memory_format=torch.channels_last)
     offset = _data_offset(partial / MAPS)
     row_bytes = int(np.prod(shape)) * np.dtype(DTYPE).itemsize
-    started = time.perf_counter()
     bar = tqdm(total=n, initial=n - sum(len(b) for b in todo), desc=desc or path.name, unit="img")
     with (partial / MAPS).open("r+b") as fh:
         for idx, rgb in loader:
@@ -289,17 +288,60 @@ def extract(
             fh.write(maps.tobytes())  # plain writes: no resident memory map, memory bounded by the batch
             fh.flush()
             os.fsync(fh.fileno())
-            done[int(idx[0]) // batch_size] = True
-            _save_done(partial / DONE, done)
+            own[int(idx[0]) // batch_size] = True
+            _save_done(partial / mine, own)
             bar.update(len(idx))
     bar.close()
-    index = {**expect, "made": {
-        "device": dev.type, "torch": torch.__version__, "seconds_last_run": round(time.perf_counter() - started, 2),
-    }}
-    (partial / INDEX).write_text(json.dumps(index))
-    (partial / DONE).unlink()
-    os.replace(partial, path)
+    if part is not None:
+        return None
+    with _locked(path):
+        if not _done(partial, n_batches).all():
+            raise RuntimeError(f"{partial}: batches are still missing after this run; rerun to complete the store")
+        index = {**expect, "made": {"device": dev.type, "torch": torch.__version__}}  # no timing: identical runs, identical bytes
+        (partial / INDEX).write_text(json.dumps(index))
+        for f in partial.glob("done*.npy"):
+            f.unlink()
+        os.replace(partial, path)
     return open_store(path, expect)
+
+
+@contextmanager
+def _locked(path: Path):
+    """An exclusive lock beside the store at `path`, held by one process at a time."""
+    lock = path.with_name(f".{path.name}.lock")
+    lock.parent.mkdir(parents=True, exist_ok=True)
+    with lock.open("a") as fh:
+        fcntl.flock(fh, fcntl.LOCK_EX)
+        try:
+            yield
+        finally:
+            fcntl.flock(fh, fcntl.LOCK_UN)
+
+
+def _done(partial: Path, n_batches: int) -> np.ndarray:
+    """Which batches of a partial store are written, by this process or any part worker."""
+    done = np.zeros(n_batches, dtype=bool)
+    for f in partial.glob("done*.npy"):
+        try:
+            d = np.load(f)
+        except (ValueError, EOFError, OSError):  # a marker being rewritten right now: its batches count later
+            continue
+        if len(d) == n_batches:
+            done |= d
+    return done
+
+
+def _open_partial(partial: Path, identity: dict, shape: tuple, n_batches: int) -> np.ndarray:
+    """Reuse a partial store made for the same identity (returning its done batches), else start a new one."""
+    if (partial / INDEX).is_file() and json.loads((partial / INDEX).read_text()) == identity:
+        return _done(partial, n_batches)
+    shutil.rmtree(partial, ignore_errors=True)
+    partial.mkdir(parents=True)
+    _create_npy(partial / MAPS, shape)
+    (partial / INDEX).write_text(json.dumps(identity))
+    done = np.zeros(n_batches, dtype=bool)
+    _save_done(partial / DONE, done)
+    return done
 
 
 def prune(root: str | Path, keep: Sequence[str | Path]) -> list[Path]:
@@ -328,11 +370,12 @@ def store_dir(root: str | Path, backbone_params, features_params) -> Path:
     return Path(root) / store_name(backbone_params.name, fp.height, fp.width)
 
 
-def build(features_params, split, root: str | Path) -> "pd.DataFrame":
+def build(features_params, split, root: str | Path, part: tuple[int, int] | None = None) -> "pd.DataFrame":
     """The features stage: for every configured backbone, a store per traversal of the images the split
     uses (`Split.used`), and `features.jitter_copies` colour-jittered stores of each traversal's training
     images; anything else under `root` is removed. Returns one row per store: what it holds and how long
-    this run took for it (about 0 s when a complete store was reused)."""
+    this run took for it (about 0 s when a complete store was reused). With `part` = (i, n), only that share
+    of every store is computed (see `extract`) and nothing is published or removed."""
     import pandas as pd
 
     from .backbones import load_backbone
@@ -351,9 +394,11 @@ def build(features_params, split, root: str | Path) -> "pd.DataFrame":
             store = extract(
                 backbone, trav.images, path, image_format=trav.image_format, height=fp.height, width=fp.width,
                 batch_size=fp.batch_size, workers=fp.workers, fast=fp.fast, device=fp.device,
-                desc=f"{bp.name} {name}", jitter=jitter,
+                desc=f"{bp.name} {name}", jitter=jitter, part=part,
             )
             seconds = time.perf_counter() - started
+            if store is None:
+                continue
             keep.append(path)
             rows.append({
                 "backbone": bp.name, "weights": store.index["weights"], "store": name, "images": len(store),
@@ -361,7 +406,7 @@ def build(features_params, split, root: str | Path) -> "pd.DataFrame":
                 "MB": round((path / MAPS).stat().st_size / 2**20, 1), "seconds": round(seconds, 1),
                 "images/s": round(len(store) / seconds, 2) if seconds > 1 else None,
             })
-    removed = prune(root, keep)
+    removed = prune(root, keep) if part is None else []
     if removed:
         print("removed stores of other configurations:", *removed, sep="\n  ")
     return pd.DataFrame(rows)
@@ -384,3 +429,29 @@ def open_stores(root: str | Path, backbone_params, features_params, names) -> di
         if got != (backbone_params.name, fp.height, fp.width):
             raise StaleStoreError(f"{st.path}: holds {got}, params ask for {(backbone_params.name, fp.height, fp.width)}; rerun the features stage")
     return stores
+
+
+def main(argv: list[str] | None = None) -> int:
+    """`python -m caevpr.features --part i/n`: compute the i-th of n shares of every store the features stage
+    makes, e.g. one per GPU (CUDA_VISIBLE_DEVICES=i); then `dvc repro` completes and publishes the stores."""
+    from . import params, split
+
+    ap = argparse.ArgumentParser(description=main.__doc__.splitlines()[0])
+    ap.add_argument("--params", default="params.yaml")
+    ap.add_argument("--part", required=True, help="i/n, 0 <= i < n")
+    ap.add_argument("--split", default="data/split")
+    ap.add_argument("--out", default="data/features")
+    args = ap.parse_args(argv)
+    try:
+        i, n = (int(x) for x in args.part.split("/"))
+        if not 0 <= i < n:
+            raise ValueError
+    except ValueError:
+        ap.error(f"--part {args.part!r}: expected i/n with 0 <= i < n, e.g. 0/2")
+    P = params.load(args.params)
+    print(build(P.features, split.load(args.split), args.out, part=(i, n)).to_string())
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -13,14 +13,33 @@ import numpy as np
 import torch
 
 
-def l2_normalise(rows: np.ndarray) -> np.ndarray:
-    """Each row of a 2-D array scaled to unit length, as float32 (all-zero rows stay zero)."""
-    v = np.asarray(rows, dtype=np.float32)
-    return v / np.maximum(np.linalg.norm(v, axis=1, keepdims=True), 1e-12)
+def l2_normalise(rows: np.ndarray, in_place: bool = False) -> np.ndarray:
+    """Each row of a 2-D array scaled to unit length, as float32 (all-zero rows stay zero); `in_place`
+    reuses a float32 input's memory instead of copying it."""
+    v = rows if in_place and rows.dtype == np.float32 else np.array(rows, dtype=np.float32)
+    step = max(1, READ_BYTES // (4 * max(v.shape[1], 1)))  # norm's squares of a few rows at a time, not a copy of all
+    for a in range(0, len(v), step):
+        v[a:a + step] /= np.maximum(np.linalg.norm(v[a:a + step], axis=1, keepdims=True), 1e-12)
+    return v
+
+
+# float32 bytes one block of descriptors may take: chunks of long descriptors (the raw 614,400-d VGG16 map)
+# get fewer rows (327 for it), so a query block, a database block and their read buffers stay within ~2.5 GB;
+# 1024 rows of the 134,400-d EfficientNet-Lite0 map still fit
+BLOCK_BYTES = 768 << 20
+READ_BYTES = 64 << 20  # float16 maps read from a store at a time while filling a block
+
+
+def block_rows(dim: int, chunk: int) -> int:
+    """Rows per block for `dim`-d descriptors: `chunk`, or fewer where that would pass BLOCK_BYTES."""
+    return max(1, min(chunk, BLOCK_BYTES // (4 * max(dim, 1))))
 
 
 class Descriptors(Protocol):
     """Rows of L2-normalised descriptors, read a chunk at a time."""
+
+    @property
+    def dim(self) -> int: ...
 
     def __len__(self) -> int: ...
 
@@ -39,6 +58,10 @@ class InMemory:
     def __len__(self) -> int:
         return len(self.values)
 
+    @property
+    def dim(self) -> int:
+        return self.values.shape[1]
+
     def chunk(self, start: int, stop: int) -> np.ndarray:
         return self.values[start:stop]
 
@@ -54,8 +77,17 @@ class RawMaps:
     def __len__(self) -> int:
         return len(self.rows)
 
+    @property
+    def dim(self) -> int:
+        return int(np.prod(self.store.shape[1:]))
+
     def chunk(self, start: int, stop: int) -> np.ndarray:
-        return l2_normalise(self.store.read(self.rows[start:stop]).reshape(stop - start, -1))
+        rows = self.rows[start:stop]
+        out = np.empty((len(rows), self.dim), dtype=np.float32)
+        step = max(1, READ_BYTES // (2 * self.dim))  # float16 reads of at most READ_BYTES beside the block
+        for a in range(0, len(rows), step):
+            out[a:a + step] = self.store.read(rows[a:a + step]).reshape(-1, self.dim)
+        return l2_normalise(out, in_place=True)
 
 
 @dataclass(frozen=True)
@@ -73,7 +105,9 @@ class Neighbours:
 
 def top_k(queries: Descriptors, database: Descriptors, k: int, chunk: int = 1024) -> Neighbours:
     """The k most similar database rows for every query, by chunked matrix products (never a full M x N
-    float64 matrix): memory is bounded by `chunk` x `chunk` similarities plus one chunk of each side."""
+    float64 matrix): memory is bounded by `chunk` x `chunk` similarities plus one block of each side
+    (`block_rows`: fewer than `chunk` rows for very long descriptors)."""
+    chunk = block_rows(queries.dim, chunk)
     n = len(database)
     k = min(k, n)
     all_idx, all_sim = [], []
@@ -99,6 +133,7 @@ def distance_histograms(queries: Descriptors, database: Descriptors, positives, 
     matches by `positives` (per query, the correct database rows); chunked like `top_k`."""
     from .metrics import DistanceHistograms
 
+    chunk = block_rows(queries.dim, chunk)
     edges = np.linspace(0.0, 2.0, bins + 1)
     true_counts, false_counts = np.zeros(bins, np.int64), np.zeros(bins, np.int64)
     sums, counts = np.zeros(2), np.zeros(2, np.int64)
