@@ -19,7 +19,7 @@ demo:                        # the synthetic smoke-test town (not a benchmark)
   block_m: 80.0
   street_m: 14.0             # kerb to kerb plus sidewalks
   route_m: 2000.0            # length of the route driven by every traversal
-  frame_m: 6.0               # metres between rendered frames
+  frame_m: 8.0               # metres between rendered frames (4 x 258 frames: the default run fits in 15 min on 2 cores)
   width: 640                 # the paper's input resolution
   height: 480
   gps_noise_m: 1.5           # slowly drifting GPS error of each traversal
@@ -60,7 +60,7 @@ train:                       # one CAE per combination of the lists below (a DVC
   d2: [128]
   d3: [32, 128]              # descriptor = d3 x 4 x 8: 1024-d and the paper's 4096-d
   variants: [c1]             # c1 = the paper's; c2 = Table 2's 3x3 stride-1 encoder
-  epochs: 20                 # the paper: 50 (on ~24k maps); see reports/figures/train_*.png for the demo's curve
+  epochs: 15                 # the paper: 50 (on ~24k maps); the demo's validation Recall@1 levels off by ~epoch 9 (reports/figures/train_*.png)
   batch_size: 32             # the paper: 128; 32 gives the small demo 4x the updates per epoch (see README)
   lr: 0.001                  # Adam (the paper)
   seed: 43                   # the authors' code

@@ -1,4 +1,5 @@
-"""CAE training speed: samples/s of one optimisation step at batch 128, fp32 against the fast path (bf16 autocast).
+"""CAE training speed: samples/s of one optimisation step at batch 128, fp32 against the fast paths (bf16 autocast,
+and bf16 autocast with channels_last tensors: what training uses).
 
 Both run in this process on the same random maps of the VGG16 grid (512x30x40, d1 = d2 = d3 = 128: the
 paper's OursV), after a warm-up step; speed does not depend on the values. Peak RSS is the process's.
@@ -39,11 +40,15 @@ def main() -> int:
     torch.manual_seed(0)
     x = torch.randn(args.batch, *args.shape)
     rows = []
-    for label, fast in (("fp32", False), ("fast (bf16 autocast)", True)):
+    for label, fast, cl in (("fp32", False, False), ("bf16 autocast", True, False),
+                            ("bf16 autocast + channels_last (training's path)", True, True)):
         model = CAE(CAEConfig(tuple(args.shape), 128, 128, 128))
+        xx = x.contiguous(memory_format=torch.channels_last) if cl else x
+        if cl:
+            model = model.to(memory_format=torch.channels_last)
         opt = torch.optim.Adam(model.parameters(), lr=1e-3)
-        step_time(model, opt, x, fast)  # warm-up
-        seconds = sum(step_time(model, opt, x, fast) for _ in range(args.steps))
+        step_time(model, opt, xx, fast)  # warm-up
+        seconds = sum(step_time(model, opt, xx, fast) for _ in range(args.steps))
         rows.append({"path": label, "samples/s": args.batch * args.steps / seconds,
                      "peak RSS GB so far": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 2**20})
     table = pd.DataFrame(rows)

@@ -40,15 +40,22 @@ def read_utm(root: Path, specs) -> list[Traversal]:
     return travs
 
 
-def read_vpr_bench(root: Path, specs) -> tuple[list[Traversal], list[GroundTruth]]:
-    """The reference and query traversals (frames = file order) and the matrix from ground_truth_new.npy."""
+def database_and_query(root: Path, specs, default_folders: tuple[str, str], dataset: str) -> list[Traversal]:
+    """The two traversals, [database, query], of a dataset whose ground truth indexes its folders' files
+    (frames = natural file order); `folder` defaults to the dataset's own folder names."""
     if len(specs) != 2:
-        raise DatasetError(f"{root}: a VPR-Bench dataset has two traversals, listed as [database (ref), query]; got {len(specs)}")
+        raise DatasetError(f"{root}: {dataset} has two traversals, listed as [database, query]; got {len(specs)}")
     travs = []
-    for spec, default in zip(specs, VPR_BENCH_FOLDERS):
-        files = list_images(root / (spec.folder or default), f"VPR-Bench images in <root>/{default}")
+    for spec, default in zip(specs, default_folders):
+        files = list_images(root / (spec.folder or default), f"{dataset} images in <root>/{default}")
         travs.append(Traversal(name=spec.name, condition=spec.condition, images=tuple(map(str, files)),
                                frames=np.arange(len(files), dtype=np.int64)))
+    return travs
+
+
+def read_vpr_bench(root: Path, specs) -> tuple[list[Traversal], list[GroundTruth]]:
+    """The reference and query traversals (frames = file order) and the matrix from ground_truth_new.npy."""
+    travs = database_and_query(root, specs, VPR_BENCH_FOLDERS, "VPR-Bench")
     db, q = travs
     path = root / VPR_BENCH_GT
     if not path.is_file():

@@ -118,9 +118,12 @@ def top_k(queries: Descriptors, database: Descriptors, k: int, chunk: int = 1024
         for da in range(0, n, chunk):
             d = torch.from_numpy(np.ascontiguousarray(database.chunk(da, min(da + chunk, n)), dtype=np.float32))
             sim = q @ d.T
-            cand_sim = torch.cat([best_sim, sim], dim=1)
-            cand_idx = torch.cat([best_idx, torch.arange(da, da + len(d)).expand(len(q), -1)], dim=1)
-            # stable sort on -similarity: equal similarities keep the lower database index first
+            block_sim, block_idx = torch.topk(sim, min(k, len(d)), dim=1)  # this block's best k, then merge
+            by_index = torch.sort(block_idx, dim=1).indices  # candidates in database order, so that
+            block_sim, block_idx = block_sim.gather(1, by_index), block_idx.gather(1, by_index) + da
+            cand_sim = torch.cat([best_sim, block_sim], dim=1)
+            cand_idx = torch.cat([best_idx, block_idx], dim=1)
+            # ... a stable sort on -similarity keeps the lower database index first among equal similarities
             order = torch.sort(-cand_sim, dim=1, stable=True).indices[:, :k]
             best_sim, best_idx = cand_sim.gather(1, order), cand_idx.gather(1, order)
         all_idx.append(best_idx.numpy())

@@ -36,7 +36,7 @@ from .io import atomic_write
 STATE, LAST, BEST = "state.pt", "last.pt", "best.pt"
 # part of a checkpoint's identity: bump it when a change to this module or cae.py alters the trained weights,
 # so that a checkpoint made by older code is never resumed as if current
-CODE_VERSION = 1
+CODE_VERSION = 2  # 2: channels_last training
 # the target is layer-normalised (unit variance per map), so an MSE this large means the run diverged
 MAX_LOSS = 100.0
 
@@ -225,6 +225,7 @@ def train(
         identity["processes"] = processes  # per-process BatchNorm statistics (on the CPU) change the weights
     torch.manual_seed(tp.seed)
     model = CAE(CAEConfig(tuple(train_set.shape), cfg.d1, cfg.d2, cfg.d3, cfg.variant)).to(ranks.device)
+    model = model.to(memory_format=torch.channels_last)  # ~13% faster convolutions on the CPU (bench/train.py)
     opt = torch.optim.Adam(model.parameters(), lr=tp.lr, betas=(0.9, 0.999), weight_decay=0.0)
     history, start, best = [], 0, None
     state_file = folder / STATE
@@ -273,7 +274,7 @@ def train(
             if len(order[a:a + tp.batch_size]) < ranks.world:
                 continue  # a last batch too small to give every process a sample
             with torch.autocast(**autocast):
-                recon, target = net(train_set.read(idx).to(ranks.device))
+                recon, target = net(train_set.read(idx).to(ranks.device).contiguous(memory_format=torch.channels_last))
                 loss = F.mse_loss(recon.float(), target)
             batch_sum, batch_n = ranks.total(loss.item() * len(idx), len(idx))
             if not math.isfinite(batch_sum) or batch_sum / batch_n > MAX_LOSS:

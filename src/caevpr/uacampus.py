@@ -9,7 +9,7 @@ import numpy as np
 import scipy.io
 
 from .data import DatasetError, GroundTruth, Traversal
-from .images import list_images
+from .interchange import database_and_query
 
 GT_FILE = "gt.mat"
 FOLDERS = ("database/images", "query/images")
@@ -31,13 +31,7 @@ def read_matrix(path: Path) -> np.ndarray:
 
 def read(root: Path, specs) -> tuple[list[Traversal], list[GroundTruth]]:
     """The database and query traversals (frames = file order) and their ground-truth matrix."""
-    if len(specs) != 2:
-        raise DatasetError(f"{root}: UACampus has two traversals, listed as [database, query]; got {len(specs)}")
-    travs = []
-    for spec, default in zip(specs, FOLDERS):
-        files = list_images(root / (spec.folder or default), f"UACampus images in <root>/{default}")
-        travs.append(Traversal(name=spec.name, condition=spec.condition, images=tuple(map(str, files)),
-                               frames=np.arange(len(files), dtype=np.int64)))
+    travs = database_and_query(root, specs, FOLDERS, "UACampus")
     db, q = travs
     matrix = read_matrix(root / GT_FILE)
     return travs, [GroundTruth.checked(db, q, matrix, str(root / GT_FILE))]
