@@ -88,6 +88,23 @@ F.extract(bb, images, sys.argv[1], height=64, width=96, batch_size=2, workers=1,
 """
 
 
+def _finish_counting(backbone, images, target, workers):
+    """Complete the store at `target` in this process; return it and the batch sizes the backbone computed."""
+    calls = []
+    original = backbone.trunk.forward
+    backbone.trunk.forward = lambda x, low=None: calls.append(len(x)) or original(x, low)
+    try:
+        store = F.extract(backbone, images, target, height=H, width=W, batch_size=2, workers=workers, fast=False)
+    finally:
+        del backbone.trunk.forward
+    return store, calls
+
+
+def _same_bytes_as_one_run(store, backbone, images, tmp_path, workers) -> bool:
+    whole = F.extract(backbone, images, tmp_path / "whole" / "trav", height=H, width=W, batch_size=2, workers=workers, fast=False)
+    return (store.path / F.MAPS).read_bytes() == (whole.path / F.MAPS).read_bytes()
+
+
 def test_killed_extraction_resumes_and_gives_the_same_bytes(tmp_path, lite0):
     images = _images(tmp_path / "img", 20)
     target = tmp_path / "killed" / "trav"
@@ -110,16 +127,9 @@ def test_killed_extraction_resumes_and_gives_the_same_bytes(tmp_path, lite0):
     assert not target.exists(), "an incomplete store was published"
     done = int(np.load(partial / F.DONE).sum())
 
-    calls = []
-    original = lite0.trunk.forward
-    lite0.trunk.forward = lambda x, low=None: calls.append(len(x)) or original(x, low)
-    try:
-        resumed = F.extract(lite0, images, target, height=H, width=W, batch_size=2, workers=1, fast=False)
-    finally:
-        del lite0.trunk.forward
+    resumed, calls = _finish_counting(lite0, images, target, workers=1)
     assert sum(calls) == 20 - 2 * done  # only the missing images were computed
-    whole = F.extract(lite0, images, tmp_path / "whole" / "trav", height=H, width=W, batch_size=2, workers=1, fast=False)
-    assert (resumed.path / F.MAPS).read_bytes() == (whole.path / F.MAPS).read_bytes()
+    assert _same_bytes_as_one_run(resumed, lite0, images, tmp_path, workers=1)
     assert not partial.exists()
     assert json.loads((resumed.path / F.INDEX).read_text())["images"] == images
 
@@ -177,14 +187,7 @@ def test_store_filled_by_two_processes_by_image_range_equals_one_run(tmp_path, l
         out, err = p.communicate(timeout=300)
         assert p.returncode == 0, err
     assert not target.exists()  # parts publish nothing
-    calls = []
-    original = lite0.trunk.forward
-    lite0.trunk.forward = lambda x, low=None: calls.append(len(x)) or original(x, low)
-    try:
-        joined = F.extract(lite0, images, target, height=H, width=W, batch_size=2, workers=0, fast=False)
-    finally:
-        del lite0.trunk.forward
+    joined, calls = _finish_counting(lite0, images, target, workers=0)
     assert calls == []  # the two parts covered every batch
-    whole = F.extract(lite0, images, tmp_path / "whole" / "trav", height=H, width=W, batch_size=2, workers=0, fast=False)
-    assert (joined.path / F.MAPS).read_bytes() == (whole.path / F.MAPS).read_bytes()
+    assert _same_bytes_as_one_run(joined, lite0, images, tmp_path, workers=0)
     assert sorted(p.name for p in joined.path.iterdir()) == [F.INDEX, F.MAPS]
