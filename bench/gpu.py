@@ -5,13 +5,17 @@ from __future__ import annotations
 
 import sys
 import time
+from functools import partial
+from pathlib import Path
 
 import pandas as pd
 import torch
-import torch.nn.functional as F
 
 from caevpr.backbones import load_backbone
 from caevpr.cae import CAE, CAEConfig
+
+sys.path.insert(0, str(Path(__file__).parent))
+from train import train_step  # noqa: E402 (bench/train.py: the same step as the CPU benchmark)
 
 
 def timed(fn, repeat: int) -> float:
@@ -44,14 +48,7 @@ def main() -> int:
         model = CAE(CAEConfig((512, 30, 40), 128, 128, 128)).to(dev)
         opt = torch.optim.Adam(model.parameters(), lr=1e-3)
 
-        def step():
-            with torch.autocast("cuda", dtype=torch.bfloat16, enabled=amp):
-                recon, target = model(maps)
-                loss = F.mse_loss(recon.float(), target)
-            opt.zero_grad(set_to_none=True)
-            loss.backward()
-            opt.step()
-
+        step = partial(train_step, model, opt, maps, amp)
         rows.append({"what": "CAE training, batch 128 (VGG16 grid)", "path": label, "per second": len(maps) / timed(step, 10)})
     table = pd.DataFrame(rows)
     print(f"# {torch.cuda.get_device_name(0)}, torch {torch.__version__}, CUDA {torch.version.cuda}")

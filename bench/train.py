@@ -20,14 +20,19 @@ from caevpr.cae import CAE, CAEConfig
 from caevpr.features import bf16_supported
 
 
-def step_time(model: CAE, opt, x: torch.Tensor, fast: bool) -> float:
-    started = time.perf_counter()
-    with torch.autocast("cpu", dtype=torch.bfloat16, enabled=fast):
+def train_step(model: CAE, opt, x: torch.Tensor, fast: bool) -> None:
+    """One reconstruction step on the batch `x`, under bf16 autocast when `fast` (also used by bench/gpu.py)."""
+    with torch.autocast(x.device.type, dtype=torch.bfloat16, enabled=fast):
         recon, target = model(x)
         loss = F.mse_loss(recon.float(), target)
     opt.zero_grad(set_to_none=True)
     loss.backward()
     opt.step()
+
+
+def step_time(model: CAE, opt, x: torch.Tensor, fast: bool) -> float:
+    started = time.perf_counter()
+    train_step(model, opt, x, fast)
     return time.perf_counter() - started
 
 

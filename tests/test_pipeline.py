@@ -86,3 +86,22 @@ def test_adding_a_backbone_computes_only_its_stores(repo):
     rendered = (repo / "reports/02_features.ipynb").read_text()
     for trav in ("sun_cloud", "night", "autumn", "snow"):
         assert f"reusing complete store {STORE}/{trav}" in rendered  # not recomputed
+
+
+def test_train_processes_2_makes_the_stage_train_under_torchrun(repo):
+    """train.processes > 1: the train stage's notebook launches torchrun (2 gloo processes on the CPU),
+    then reloads the finished run in its own process and reports it."""
+    import torch
+
+    from caevpr import train as T
+
+    p = yaml.safe_load((repo / "params.yaml").read_text())
+    p["train"].update(processes=2, d3=[4])
+    (repo / "params.yaml").write_text(yaml.safe_dump(p, sort_keys=False))
+    log = dvc(repo, "repro", "train@efficientnet_lite0-8-8-4-c1")
+    assert "Running stage 'train@efficientnet_lite0-8-8-4-c1'" in log  # processes is part of the run's identity
+    state = torch.load(repo / f"data/models/{CONFIG}" / T.STATE, weights_only=True)
+    assert state["identity"]["processes"] == 2 and state["epoch"] == 2
+    assert "torch.distributed.run --standalone --nproc_per_node=2" in (repo / f"reports/03_train_{CONFIG}.ipynb").read_text()
+    summary = json.loads((repo / f"reports/metrics/train_{CONFIG}.json").read_text())
+    assert summary["epochs"] == 2 and 0 <= summary["val_r1"] <= 1

@@ -5,6 +5,7 @@ import pytest
 
 from caevpr import params, split
 from caevpr.data import Traversal
+from caevpr.datasets import Dataset
 from conftest import shared
 
 RUNS = {
@@ -36,7 +37,7 @@ def robotcar_split():
         ))
     assert sorted(t.name for t in travs) == sorted(RUNS)
     sp = split_params()
-    return split.split_dataset(travs, sp), sp
+    return split.split_dataset(Dataset(traversals=travs), sp), sp
 
 
 def test_no_training_image_near_any_val_or_test_image(robotcar_split):
@@ -80,7 +81,7 @@ def test_frame_indexed_split_leaves_a_gap():
     travs = [Traversal(n, n, tuple(f"{n}/{f}" for f in frames), frames=frames) for n in ("summer", "winter")]
     sp = split_params(reference=None, frame_gap=10,
                       pairs=[params.PairParams(database="summer", query="winter")])
-    s = split.split_dataset(travs, sp)
+    s = split.split_dataset(Dataset(traversals=travs), sp)
     lab = s.regions["winter"]
     assert (lab == "train").sum() == 700 and (lab == "val").sum() == 90 and (lab == "test").sum() == 190
     train_max = frames[lab == "train"].max()

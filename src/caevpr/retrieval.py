@@ -126,6 +126,8 @@ def top_k(queries: Descriptors, database: Descriptors, k: int, chunk: int = 1024
             # ... a stable sort on -similarity keeps the lower database index first among equal similarities
             order = torch.sort(-cand_sim, dim=1, stable=True).indices[:, :k]
             best_sim, best_idx = cand_sim.gather(1, order), cand_idx.gather(1, order)
+            del d, sim  # release this block before the next is read, so only one is ever held
+        del q
         all_idx.append(best_idx.numpy())
         all_sim.append(best_sim.numpy())
     return Neighbours(index=np.concatenate(all_idx), similarity=np.concatenate(all_sim))
@@ -155,5 +157,7 @@ def distance_histograms(queries: Descriptors, database: Descriptors, positives, 
                 hist += np.histogram(values, bins=edges)[0]
                 sums[k] += values.sum(dtype=np.float64)
                 counts[k] += values.size
+            del d, dist, t, mask, values  # release this block before the next is read
+        del q, truth
     means = np.divide(sums, counts, out=np.full(2, np.nan), where=counts > 0)
     return DistanceHistograms(edges, true_counts, false_counts, float(means[0]), float(means[1]))

@@ -12,6 +12,7 @@ from __future__ import annotations
 import json
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 import pandas as pd
@@ -19,6 +20,9 @@ from sklearn.neighbors import NearestNeighbors
 
 from .data import EvalPair, Traversal
 from .io import atomic_write
+
+if TYPE_CHECKING:
+    from .datasets import Dataset
 
 REGIONS = ("train", "val", "test")
 EVAL_REGIONS = ("val", "test")
@@ -195,15 +199,12 @@ def make_pairs(traversals: dict[str, Traversal], regions: dict[str, np.ndarray],
     return out
 
 
-def split_dataset(dataset, sp) -> Split:
-    """Run the whole split from `split` params on a `datasets.Dataset` (or a plain list of traversals).
+def split_dataset(dataset: "Dataset", sp) -> Split:
+    """Run the whole split from `split` params on a `datasets.Dataset`.
 
     The split dataset is subsampled and cut into regions (by position, or by frame), unless it gives its
     own regions (the authors' RobotCar csv): then those are used as they are. Evaluation-only traversals
     are kept whole, every image a test image. Then the evaluation pairs are built."""
-    if isinstance(dataset, list):
-        from .datasets import Dataset
-        dataset = Dataset(traversals=dataset)
     test_only = dataset.test_only
     main = [t for t in dataset.traversals if t.name not in test_only]
     if dataset.regions is not None:

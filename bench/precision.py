@@ -1,0 +1,73 @@
+"""Retrieval with fast-path maps against fp32 maps: Recall@1 and AP of every method on every test pair.
+
+The features stage's own code (`features.build`) caches the maps of every image the split uses twice in
+one process: in fp32, and on the fast path (channels_last + bf16 autocast). Every method of the evaluation
+stage (raw map, poolings, PCA and the trained CAEs, with the pipeline's fitted PCAs and trained models) is
+then scored on both on the same test pairs, and the differences printed. The maps come from the backbone
+in params.yaml (by default EfficientNet-Lite0 with its real ImageNet weights from PyPI). The split, PCAs
+and CAEs are the pipeline's: they are made first with `dvc repro train baselines` where missing.
+Usage: python bench/precision.py [--params params.yaml] [--dir /tmp/caevpr-precision] [--tolerance 0.01]
+"""
+from __future__ import annotations
+
+import argparse
+import shutil
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pandas as pd
+
+from caevpr import evaluate, features, params, split
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--params", default="params.yaml")
+    ap.add_argument("--dir", default="/tmp/caevpr-precision", help="scratch folder for the two sets of stores")
+    ap.add_argument("--tolerance", type=float, default=0.01)
+    args = ap.parse_args()
+    P = params.load(args.params)
+    needed = [Path("data/split"), Path("data/models"), Path("data/baselines")]
+    if not all(p.is_dir() for p in needed):
+        print("pipeline outputs missing: running dvc repro train baselines", file=sys.stderr, flush=True)
+        subprocess.run(["dvc", "repro", "train", "baselines"], check=True)
+    s = split.load("data/split")
+    names = list(s.used())
+    available, _ = evaluate.methods(P)
+    root = Path(args.dir)
+    shutil.rmtree(root, ignore_errors=True)
+
+    scores, built = [], []
+    for label, fast in (("fp32", False), ("fast", True)):
+        fp = P.features.model_copy(update={"fast": fast})
+        started = time.perf_counter()
+        table = features.build(fp, s, root / label)
+        built.append(f"{label}: {table['images'].sum()} images, {', '.join(sorted(set(table['precision'])))}, "
+                     f"{time.perf_counter() - started:.0f} s")
+        Pl = P.model_copy(update={"features": fp})
+        ctx, methods = evaluate.load_context(Pl, available, root / label, "data/baselines", "data/models", names)
+        for pair in (p for p in s.pairs if p.region == "test"):
+            for m in methods:
+                r = evaluate.evaluate_method(m, ctx, pair, [1], 1, P.evaluate.histogram_bins)
+                scores.append({"pair": pair.name, "method": m.label, "path": label, "R@1": r.recall[1], "AP": r.pr.ap})
+
+    wide = pd.DataFrame(scores).pivot_table(index=["pair", "method"], columns="path", values=["R@1", "AP"], sort=False)
+    out = pd.DataFrame(index=wide.index)
+    for metric in ("R@1", "AP"):
+        out[f"{metric} fp32"] = wide[(metric, "fp32")]
+        out[f"{metric} fast"] = wide[(metric, "fast")]
+        out[f"{metric} |diff|"] = (wide[(metric, "fast")] - wide[(metric, "fp32")]).abs()
+    worst = out[["R@1 |diff|", "AP |diff|"]].max()
+    backbones = ", ".join(f"{b.name} ({b.weights})" for b in P.features.backbones)
+    print(f"# fp32 against fast-path maps, {backbones}, {P.features.height}x{P.features.width}; {'; '.join(built)}")
+    print(out.reset_index().round(4).to_markdown(index=False))
+    print(f"\nlargest |difference|: R@1 {worst['R@1 |diff|']:.4f}, AP {worst['AP |diff|']:.4f} "
+          f"(tolerance {args.tolerance}): {'within' if worst.max() <= args.tolerance else 'NOT within'}")
+    shutil.rmtree(root, ignore_errors=True)
+    return 0 if worst.max() <= args.tolerance else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())
