@@ -3,7 +3,8 @@
 Both paths of one backbone run in the same process on the same images (real photos shipped by
 scikit-image, resized to the input resolution), after a warm-up batch; each backbone gets its own process
 so that its peak RSS is its own. Speed does not depend on the weights, so backbones without offline
-ImageNet weights run with random ones. Usage: python bench/features.py [--images 16] [--batch 8]
+ImageNet weights run with random ones. `--layers` also splits one batch's time by layer type.
+Usage: python bench/features.py [--images 16] [--batch 8] [--layers]
 """
 from __future__ import annotations
 
@@ -29,7 +30,7 @@ def photos(n: int, height: int, width: int):
     return torch.from_numpy(np.stack(out)).permute(0, 3, 1, 2).contiguous()
 
 
-def measure(name: str, n: int, batch: int, height: int, width: int) -> dict:
+def measure(name: str, n: int, batch: int, height: int, width: int, layers: bool = False) -> dict:
     """images/s of both paths for one backbone (run in a child process)."""
     import torch
 
@@ -51,7 +52,44 @@ def measure(name: str, n: int, batch: int, height: int, width: int) -> dict:
         row[f"{label} precision"] = prec
     row["ratio"] = row["fast img/s"] / row["fp32 img/s"]
     row["peak RSS GB"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 2**20
+    if layers:
+        row["layers"] = layer_times(bb, x[:batch], cpu)
     return row
+
+
+def layer_times(bb, x, cpu) -> list[dict]:
+    """ms per image of one batch by layer type, timed by hooks on the trunk's steps during `compute_maps`
+    (fp32, then the fast path); what is left of the call is the input and output handling around the trunk."""
+    import torch
+
+    from caevpr import features
+
+    spent: dict[tuple[str, str], float] = {}
+    started: dict[int, float] = {}
+    path = {"label": ""}
+
+    def before(module, _):
+        started[id(module)] = time.perf_counter()
+
+    def after(module, _, __):
+        key = (type(module).__name__, path["label"])
+        spent[key] = spent.get(key, 0.0) + time.perf_counter() - started[id(module)]
+
+    hooks = [h for step in bb.trunk._steps for h in (step.register_forward_pre_hook(before), step.register_forward_hook(after))]
+    for label, prec in (("fp32", "fp32"), ("fast", features.precision(True, cpu))):
+        bb.trunk.to(memory_format=torch.channels_last if prec == "bf16-autocast" else torch.contiguous_format)
+        features.compute_maps(bb, x, cpu, prec)  # warm-up
+        path["label"] = label
+        t0 = time.perf_counter()
+        features.compute_maps(bb, x, cpu, prec)
+        total = time.perf_counter() - t0
+        spent[("input/output around the trunk", label)] = total - sum(v for (k, lab), v in spent.items() if lab == label)
+        path["label"] = ""
+    for h in hooks:
+        h.remove()
+    kinds = dict.fromkeys(k for k, lab in spent if lab == "fp32")
+    return [{"layer": k, "fp32 ms/img": 1000 * spent[(k, "fp32")] / len(x), "fast ms/img": 1000 * spent[(k, "fast")] / len(x),
+             "ratio": spent[(k, "fp32")] / max(spent[(k, "fast")], 1e-9)} for k in kinds]
 
 
 def main() -> int:
@@ -61,10 +99,11 @@ def main() -> int:
     ap.add_argument("--height", type=int, default=480)
     ap.add_argument("--width", type=int, default=640)
     ap.add_argument("--backbones", nargs="+", default=BACKBONES)
+    ap.add_argument("--layers", action="store_true", help="also time one batch layer type by layer type")
     ap.add_argument("--child", help=argparse.SUPPRESS)
     args = ap.parse_args()
     if args.child:
-        print(json.dumps(measure(args.child, args.images, args.batch, args.height, args.width)))
+        print(json.dumps(measure(args.child, args.images, args.batch, args.height, args.width, args.layers)))
         return 0
 
     import pandas as pd
@@ -75,10 +114,11 @@ def main() -> int:
     rows = []
     for name in args.backbones:
         cmd = [sys.executable, __file__, "--child", name, "--images", str(args.images), "--batch", str(args.batch),
-               "--height", str(args.height), "--width", str(args.width)]
+               "--height", str(args.height), "--width", str(args.width)] + (["--layers"] if args.layers else [])
         out = subprocess.run(cmd, capture_output=True, text=True, check=True).stdout
         rows.append(json.loads(out.strip().splitlines()[-1]))
         print(f"{name}: done", file=sys.stderr)
+    per_layer = [dict(backbone=r["backbone"], **layer) for r in rows for layer in r.pop("layers", [])]
     table = pd.DataFrame(rows).round(2)
     cpu = platform.processor() or platform.machine()
     try:
@@ -88,6 +128,9 @@ def main() -> int:
     print(f"# feature extraction at {args.height}x{args.width}, {args.images} images, batch {args.batch}")
     print(f"# {cpu}, {torch.get_num_threads()} threads, torch {torch.__version__}, native bf16: {bf16_supported()}")
     print(table.to_markdown(index=False))
+    if per_layer:
+        print(f"\n# one batch of {args.batch}, time by layer type (summed over the trunk's layers of that type)")
+        print(pd.DataFrame(per_layer).round(2).to_markdown(index=False))
     return 0
 
 
