@@ -1,10 +1,10 @@
 """Feature-extraction speed: images/s per backbone, fp32 against the fast path (channels_last + bf16 autocast).
 
 Both paths of one backbone run in the same process on the same images (real photos shipped by
-scikit-image, resized to the input resolution), after a warm-up batch; each backbone gets its own process
-so that its peak RSS is its own. Speed does not depend on the weights, so backbones without offline
+scikit-image, resized to the input resolution), after a warm-up batch, best of 3 rounds taken in turns;
+each backbone gets its own process so that its peak RSS is its own. Speed does not depend on the weights, so backbones without offline
 ImageNet weights run with random ones. `--layers` also splits one batch's time by layer type.
-Usage: python bench/features.py [--images 16] [--batch 8] [--layers]
+Usage: python bench/features.py [--images 16] [--batch 8] [--repeat 3] [--layers]
 """
 from __future__ import annotations
 
@@ -30,8 +30,9 @@ def photos(n: int, height: int, width: int):
     return torch.from_numpy(np.stack(out)).permute(0, 3, 1, 2).contiguous()
 
 
-def measure(name: str, n: int, batch: int, height: int, width: int, layers: bool = False) -> dict:
-    """images/s of both paths for one backbone (run in a child process)."""
+def measure(name: str, n: int, batch: int, height: int, width: int, layers: bool = False, repeat: int = 1) -> dict:
+    """images/s of both paths for one backbone (run in a child process): the best of `repeat` rounds, the
+    two paths taking turns, so that a slow spell of a shared machine does not favour either."""
     import torch
 
     from caevpr import backbones, features
@@ -41,15 +42,15 @@ def measure(name: str, n: int, batch: int, height: int, width: int, layers: bool
     x = photos(n, height, width)
     cpu = torch.device("cpu")
     row = {"backbone": name, "weights": bb.weights.split(":")[0]}
-    for label, prec in (("fp32", "fp32"), ("fast", features.precision(True, cpu))):
-        if prec == "bf16-autocast":
-            bb.trunk.to(memory_format=torch.channels_last)
-        features.compute_maps(bb, x[:batch], cpu, prec)  # warm-up
-        started = time.perf_counter()
-        for i in range(0, n, batch):
-            features.compute_maps(bb, x[i:i + batch], cpu, prec)
-        row[f"{label} img/s"] = n / (time.perf_counter() - started)
-        row[f"{label} precision"] = prec
+    for _ in range(repeat):
+        for label, prec in (("fp32", "fp32"), ("fast", features.precision(True, cpu))):
+            bb.trunk.to(memory_format=torch.channels_last if prec == "bf16-autocast" else torch.contiguous_format)
+            features.compute_maps(bb, x[:batch], cpu, prec)  # warm-up
+            started = time.perf_counter()
+            for i in range(0, n, batch):
+                features.compute_maps(bb, x[i:i + batch], cpu, prec)
+            row[f"{label} img/s"] = max(row.get(f"{label} img/s", 0.0), n / (time.perf_counter() - started))
+            row[f"{label} precision"] = prec
     row["ratio"] = row["fast img/s"] / row["fp32 img/s"]
     row["peak RSS GB"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 2**20
     if layers:
@@ -99,11 +100,12 @@ def main() -> int:
     ap.add_argument("--height", type=int, default=480)
     ap.add_argument("--width", type=int, default=640)
     ap.add_argument("--backbones", nargs="+", default=BACKBONES)
+    ap.add_argument("--repeat", type=int, default=3, help="rounds per path; the best is kept")
     ap.add_argument("--layers", action="store_true", help="also time one batch layer type by layer type")
     ap.add_argument("--child", help=argparse.SUPPRESS)
     args = ap.parse_args()
     if args.child:
-        print(json.dumps(measure(args.child, args.images, args.batch, args.height, args.width, args.layers)))
+        print(json.dumps(measure(args.child, args.images, args.batch, args.height, args.width, args.layers, args.repeat)))
         return 0
 
     import pandas as pd
@@ -114,7 +116,7 @@ def main() -> int:
     rows = []
     for name in args.backbones:
         cmd = [sys.executable, __file__, "--child", name, "--images", str(args.images), "--batch", str(args.batch),
-               "--height", str(args.height), "--width", str(args.width)] + (["--layers"] if args.layers else [])
+               "--height", str(args.height), "--width", str(args.width), "--repeat", str(args.repeat)] + (["--layers"] if args.layers else [])
         out = subprocess.run(cmd, capture_output=True, text=True, check=True).stdout
         rows.append(json.loads(out.strip().splitlines()[-1]))
         print(f"{name}: done", file=sys.stderr)
@@ -125,7 +127,7 @@ def main() -> int:
         cpu = next(line.split(":", 1)[1].strip() for line in open("/proc/cpuinfo") if line.startswith("model name"))
     except (OSError, StopIteration):
         pass
-    print(f"# feature extraction at {args.height}x{args.width}, {args.images} images, batch {args.batch}")
+    print(f"# feature extraction at {args.height}x{args.width}, {args.images} images, batch {args.batch}, best of {args.repeat} rounds")
     print(f"# {cpu}, {torch.get_num_threads()} threads, torch {torch.__version__}, native bf16: {bf16_supported()}")
     print(table.to_markdown(index=False))
     if per_layer:

@@ -3,7 +3,8 @@
 The features stage's own code (`features.build`) caches the maps of every image the split uses twice in
 one process: in fp32, and on the fast path (channels_last + bf16 autocast). Every method of the evaluation
 stage (raw map, poolings, PCA and the trained CAEs, with the pipeline's fitted PCAs and trained models) is
-then scored on both on the same test pairs, and the differences printed. The maps come from the backbone
+then scored on both on the same test pairs, and the differences printed, per pair and over all pairs
+together. The exit status is 1 when a difference of a pair passes the tolerance. The maps come from the backbone
 in params.yaml (by default EfficientNet-Lite0 with its real ImageNet weights from PyPI). The split, PCAs
 and CAEs are the pipeline's: they are made first with `dvc repro train baselines` where missing.
 Usage: python bench/precision.py [--params params.yaml] [--dir /tmp/caevpr-precision] [--tolerance 0.01]
@@ -51,7 +52,8 @@ def main() -> int:
         for pair in (p for p in s.pairs if p.region == "test"):
             for m in methods:
                 r = evaluate.evaluate_method(m, ctx, pair, [1], 1, P.evaluate.histogram_bins)
-                scores.append({"pair": pair.name, "method": m.label, "path": label, "R@1": r.recall[1], "AP": r.pr.ap})
+                scores.append({"pair": pair.name, "method": m.label, "path": label, "queries": pair.n_queries,
+                               "R@1": r.recall[1], "AP": r.pr.ap})
 
     wide = pd.DataFrame(scores).pivot_table(index=["pair", "method"], columns="path", values=["R@1", "AP"], sort=False)
     out = pd.DataFrame(index=wide.index)
@@ -60,9 +62,24 @@ def main() -> int:
         out[f"{metric} fast"] = wide[(metric, "fast")]
         out[f"{metric} |diff|"] = (wide[(metric, "fast")] - wide[(metric, "fp32")]).abs()
     worst = out[["R@1 |diff|", "AP |diff|"]].max()
+    # over all pairs together: R@1 of all their queries, and the mean AP of the pairs
+    long = pd.DataFrame(scores)
+    long["hits"] = long["R@1"] * long["queries"]
+    pooled = long.groupby(["method", "path"], sort=False).agg(hits=("hits", "sum"), queries=("queries", "sum"), AP=("AP", "mean"))
+    pooled["R@1"] = pooled["hits"] / pooled["queries"]
+    over = pooled[["R@1", "AP"]].unstack("path")
+    summary = pd.DataFrame({"queries": pooled["queries"].unstack("path")["fp32"],
+                            "R@1 fp32": over[("R@1", "fp32")], "R@1 fast": over[("R@1", "fast")],
+                            "R@1 |diff|": (over[("R@1", "fast")] - over[("R@1", "fp32")]).abs(),
+                            "largest R@1 |diff| of a pair": out["R@1 |diff|"].groupby(level="method", sort=False).max(),
+                            "mean AP fp32": over[("AP", "fp32")], "mean AP fast": over[("AP", "fast")],
+                            "mean AP |diff|": (over[("AP", "fast")] - over[("AP", "fp32")]).abs(),
+                            "largest AP |diff| of a pair": out["AP |diff|"].groupby(level="method", sort=False).max()})
     backbones = ", ".join(f"{b.name} ({b.weights})" for b in P.features.backbones)
     print(f"# fp32 against fast-path maps, {backbones}, {P.features.height}x{P.features.width}; {'; '.join(built)}")
     print(out.reset_index().round(4).to_markdown(index=False))
+    print("\n# all pairs together: R@1 over all their queries, mean AP over the pairs (one query of a pair of n flips R@1 by 1/n)")
+    print(summary.reset_index().round(4).to_markdown(index=False))
     print(f"\nlargest |difference|: R@1 {worst['R@1 |diff|']:.4f}, AP {worst['AP |diff|']:.4f} "
           f"(tolerance {args.tolerance}): {'within' if worst.max() <= args.tolerance else 'NOT within'}")
     shutil.rmtree(root, ignore_errors=True)
