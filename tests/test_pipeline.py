@@ -3,8 +3,10 @@ import json
 
 import pandas as pd
 import pytest
+import torch
 import yaml
 
+from caevpr import train as T
 from conftest import copy_repo, dvc
 
 pytestmark = pytest.mark.pipeline
@@ -91,10 +93,6 @@ def test_adding_a_backbone_computes_only_its_stores(repo):
 def test_train_processes_2_makes_the_stage_train_under_torchrun(repo):
     """train.processes > 1: the train stage's notebook launches torchrun (2 gloo processes on the CPU),
     then reloads the finished run in its own process and reports it."""
-    import torch
-
-    from caevpr import train as T
-
     p = yaml.safe_load((repo / "params.yaml").read_text())
     p["train"].update(processes=2, d3=[4])
     (repo / "params.yaml").write_text(yaml.safe_dump(p, sort_keys=False))
