@@ -2,8 +2,8 @@
 
 Both paths of one backbone run in the same process on the same images (real photos shipped by
 scikit-image, resized to the input resolution), after a warm-up batch, best of 3 rounds taken in turns;
-each backbone gets its own process so that its peak RSS is its own. Speed does not depend on the weights, so backbones without offline
-ImageNet weights run with random ones. `--layers` also splits one batch's time by layer type.
+each backbone gets its own process so that its peak RSS is its own. Speed does not depend on the weights,
+so backbones without offline ImageNet weights run with random ones. `--layers` also splits one batch's time by layer type.
 Usage: python bench/features.py [--images 16] [--batch 8] [--repeat 3] [--layers]
 """
 from __future__ import annotations

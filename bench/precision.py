@@ -23,6 +23,15 @@ import pandas as pd
 from caevpr import evaluate, features, params, split
 
 
+def side_by_side(wide: pd.DataFrame, r1: str = "R@1", ap: str = "AP") -> pd.DataFrame:
+    """From columns (metric, path): per metric its fp32 and fast values and their absolute difference."""
+    out = pd.DataFrame(index=wide.index)
+    for metric, name in (("R@1", r1), ("AP", ap)):
+        out[f"{name} fp32"], out[f"{name} fast"] = wide[(metric, "fp32")], wide[(metric, "fast")]
+        out[f"{name} |diff|"] = (wide[(metric, "fast")] - wide[(metric, "fp32")]).abs()
+    return out
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--params", default="params.yaml")
@@ -55,26 +64,19 @@ def main() -> int:
                 scores.append({"pair": pair.name, "method": m.label, "path": label, "queries": pair.n_queries,
                                "R@1": r.recall[1], "AP": r.pr.ap})
 
-    wide = pd.DataFrame(scores).pivot_table(index=["pair", "method"], columns="path", values=["R@1", "AP"], sort=False)
-    out = pd.DataFrame(index=wide.index)
-    for metric in ("R@1", "AP"):
-        out[f"{metric} fp32"] = wide[(metric, "fp32")]
-        out[f"{metric} fast"] = wide[(metric, "fast")]
-        out[f"{metric} |diff|"] = (wide[(metric, "fast")] - wide[(metric, "fp32")]).abs()
+    long = pd.DataFrame(scores)
+    out = side_by_side(long.pivot_table(index=["pair", "method"], columns="path", values=["R@1", "AP"], sort=False))
     worst = out[["R@1 |diff|", "AP |diff|"]].max()
     # over all pairs together: R@1 of all their queries, and the mean AP of the pairs
-    long = pd.DataFrame(scores)
     long["hits"] = long["R@1"] * long["queries"]
     pooled = long.groupby(["method", "path"], sort=False).agg(hits=("hits", "sum"), queries=("queries", "sum"), AP=("AP", "mean"))
     pooled["R@1"] = pooled["hits"] / pooled["queries"]
-    over = pooled[["R@1", "AP"]].unstack("path")
-    summary = pd.DataFrame({"queries": pooled["queries"].unstack("path")["fp32"],
-                            "R@1 fp32": over[("R@1", "fp32")], "R@1 fast": over[("R@1", "fast")],
-                            "R@1 |diff|": (over[("R@1", "fast")] - over[("R@1", "fp32")]).abs(),
-                            "largest R@1 |diff| of a pair": out["R@1 |diff|"].groupby(level="method", sort=False).max(),
-                            "mean AP fp32": over[("AP", "fp32")], "mean AP fast": over[("AP", "fast")],
-                            "mean AP |diff|": (over[("AP", "fast")] - over[("AP", "fp32")]).abs(),
-                            "largest AP |diff| of a pair": out["AP |diff|"].groupby(level="method", sort=False).max()})
+    over = side_by_side(pooled[["R@1", "AP"]].unstack("path"), "R@1", "mean AP")
+    largest = out[["R@1 |diff|", "AP |diff|"]].groupby(level="method", sort=False).max()
+    summary = pd.concat([pooled["queries"].unstack("path")["fp32"].rename("queries"), over,
+                         largest.rename(columns=lambda c: f"largest {c} of a pair")], axis=1)
+    summary = summary[["queries", "R@1 fp32", "R@1 fast", "R@1 |diff|", "largest R@1 |diff| of a pair",
+                       "mean AP fp32", "mean AP fast", "mean AP |diff|", "largest AP |diff| of a pair"]]
     backbones = ", ".join(f"{b.name} ({b.weights})" for b in P.features.backbones)
     print(f"# fp32 against fast-path maps, {backbones}, {P.features.height}x{P.features.width}; {'; '.join(built)}")
     print(out.reset_index().round(4).to_markdown(index=False))
