@@ -64,6 +64,11 @@ def test_a_stale_store_is_never_used(tmp_path, lite0):
         F.open_store(first.path, {**first.index, "images": images})
     with pytest.raises(F.StaleStoreError, match="weights"):
         F.open_store(first.path, {**first.index, "weights": "random:seed=0"})
+    # a fast-path store made with other layers kept in fp32 holds other maps
+    assert F.identity(lite0, images, "rgb", (112, 4, 6), H, W, "bf16-autocast")["fp32_steps"] == lite0.trunk.fp32_steps > 0
+    assert first.index["fp32_steps"] == 0
+    with pytest.raises(F.StaleStoreError, match="fp32_steps"):
+        F.open_store(first.path, {**first.index, "fp32_steps": lite0.trunk.fp32_steps})
     # asked for other images at the same place, the store is rebuilt rather than reused
     second = F.extract(lite0, images, tmp_path / "store", height=H, width=W, batch_size=2, workers=0, fast=False)
     assert len(second) == 5

@@ -118,11 +118,12 @@ def _efficientnet_lite(n: int) -> Callable[[], Trunk]:
         net = timm.create_model(f"tf_efficientnet_lite{n}", pretrained=False)
         # stages 0-4 end at stride 16; the last block of stage 4 ends in a linear projection (+ residual),
         # with no activation: the map is "before ReLU" as for VGG16's conv5_3
-        # in bf16 the stem and first stage (240x320) cost the map 0.002 of cosine similarity; kept in fp32
-        # they cost ~10% of the speed-up (bench/features.py)
+        # the stem and stages 0-1 (240x320, 120x160) stay in fp32 on the fast path: in bf16, stage 1 alone
+        # nearly triples the map's error (relative L2 on 16 Nordland frames: 6.9% against 2.4%), at ~25% of
+        # the speed-up (README, "Retrieval with fast-path maps"; bench/precision.py, bench/features.py)
         blocks = net.blocks[:5]
         return Trunk({"conv_stem": net.conv_stem, "bn1": net.bn1, "blocks": blocks},
-                     steps=[net.conv_stem, net.bn1, *blocks], fp32_steps=3)
+                     steps=[net.conv_stem, net.bn1, *blocks], fp32_steps=4)
 
     return build
 

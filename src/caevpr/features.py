@@ -163,6 +163,8 @@ def identity(backbone: Backbone, images: Sequence[str], image_format: str, shape
         "height": height,
         "width": width,
         "precision": prec,
+        # leading layers the fast path keeps in fp32 (EfficientNet-Lite's first ones): they change the maps
+        "fp32_steps": getattr(backbone.trunk, "fp32_steps", 0) if prec != "fp32" else 0,
         "dtype": np.dtype(DTYPE).name,
         "shape": [len(images), *shape],
         "image_format": image_format,
