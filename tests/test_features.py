@@ -140,8 +140,11 @@ def test_killed_extraction_resumes_and_gives_the_same_bytes(tmp_path, lite0):
 
 
 @pytest.mark.skipif(not F.bf16_supported(), reason="this CPU has no native bfloat16 (AVX512-BF16/AMX)")
-@pytest.mark.parametrize("name, weights", [("efficientnet_lite0", B.IMAGENET), ("vgg16", B.RANDOM), ("alexnet", B.RANDOM)])
-def test_bf16_fast_path_agrees_with_fp32(name, weights):
+@pytest.mark.parametrize("name, weights, max_relative_l2", [
+    # Lite0 with its stage at 120x160 in bf16 too (fp32_steps=3) was 2.1-3.3% off on these photos, and 7-8% on
+    # Nordland, where that moved the raw map's Recall@1 by 0.016 (README, "Retrieval with fast-path maps")
+    ("efficientnet_lite0", B.IMAGENET, 0.02), ("vgg16", B.RANDOM, None), ("alexnet", B.RANDOM, None)])
+def test_bf16_fast_path_agrees_with_fp32(name, weights, max_relative_l2):
     photos = [skdata.chelsea(), skdata.astronaut(), skdata.coffee(), skdata.rocket()]
     x = torch.stack([torch.from_numpy(cv2.resize(p, (320, 240), interpolation=cv2.INTER_AREA)).permute(2, 0, 1) for p in photos])
     bb = B.load_backbone(name, weights)
@@ -149,6 +152,9 @@ def test_bf16_fast_path_agrees_with_fp32(name, weights):
     fast = F.compute_maps(bb, x, torch.device("cpu"), "bf16-autocast").reshape(len(x), -1).astype(np.float64)
     cosine = (exact * fast).sum(1) / np.linalg.norm(exact, axis=1) / np.linalg.norm(fast, axis=1)
     assert cosine.min() > 0.999, cosine
+    if max_relative_l2 is not None:
+        relative = np.linalg.norm(exact - fast, axis=1) / np.linalg.norm(exact, axis=1)
+        assert relative.max() < max_relative_l2, relative
 
 
 def test_prune_keeps_only_the_current_stores(tmp_path):

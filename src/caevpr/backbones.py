@@ -63,7 +63,8 @@ class Trunk(nn.Module):
     full checkpoint's keys match) and run as a list of steps.
 
     With a low-precision dtype the steps from `fp32_steps` on run under autocast; the first ones stay in
-    fp32 where early, high-resolution layers lose too much in bfloat16 (EfficientNet-Lite's stem)."""
+    fp32 where early, high-resolution layers lose too much in bfloat16 (EfficientNet-Lite's stem and
+    first two stages)."""
 
     def __init__(self, layers: dict[str, nn.Module], steps: list[nn.Module] | None = None, fp32_steps: int = 0):
         super().__init__()
