@@ -37,7 +37,7 @@ def side_by_side(wide: pd.DataFrame, r1: str = "R@1", ap: str = "AP") -> pd.Data
     return out
 
 
-def test_only(s: split.Split) -> split.Split:
+def only_test_pairs(s: split.Split) -> split.Split:
     """The split with only its test pairs and no training images, so that `used` is what they read."""
     regions = {n: np.where(r == "train", split.BUFFER, r) for n, r in s.regions.items()}
     return dataclasses.replace(s, regions=regions, pairs=[p for p in s.pairs if p.region == "test"])
@@ -75,7 +75,7 @@ def main() -> int:
     if not all(p.is_dir() for p in needed):
         print("pipeline outputs missing: running dvc repro train baselines", file=sys.stderr, flush=True)
         subprocess.run(["dvc", "repro", "train", "baselines"], check=True)
-    s = test_only(split.load("data/split"))
+    s = only_test_pairs(split.load("data/split"))
     names = list(s.used())
     available, _ = evaluate.methods(P)
     root = Path(args.dir)
