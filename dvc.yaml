@@ -240,8 +240,7 @@ stages:
       - reports/tables/table1_datasets.md
     params:
       - report
-      - data.root
-      - data.environment
+      - data                      # captions and figure titles name every dataset (data.test_datasets too)
     outs:
       - reports/06_report.ipynb:
           cache: false

@@ -107,3 +107,15 @@ def test_listed_cae_dimensions_are_those_of_the_models(config):
         d1, d2, d3 = map(int, widths.split("-"))
         shape = output_shape(m.backbone, P.features.height, P.features.width)
         assert m.dim == CAE(CAEConfig(shape, d1, d2, d3, variant)).dim
+
+
+def test_pcas_capped_to_the_same_dimension_are_scored_once():
+    """configs/paper.yaml asks for PCA to 256, 1024 and 4096; on fewer training maps all three are the same
+    PCA, which Table 3 used to list three times."""
+    asked = [E.Method(k, "vgg16", d, config=str(d)) for d in (256, 1024, 4096) for k in ("pca", "pca_whiten")]
+    capped = [E.Method(m.kind, m.backbone, min(m.dim, 200), config=m.config) for m in asked]
+    kept = E.distinct([E.Method("raw", "vgg16", 9), *capped, E.Method("cae", "vgg16", 8, config="a"),
+                       E.Method("cae", "vgg16", 8, config="b")])
+    assert [(m.kind, m.config, m.dim) for m in kept] == [("raw", "", 9), ("pca", "256", 200), ("pca_whiten", "256", 200),
+                                                         ("cae", "a", 8), ("cae", "b", 8)]
+    assert len(E.distinct(asked)) == 6  # uncapped, every dimension is its own descriptor

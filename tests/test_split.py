@@ -4,7 +4,7 @@ import pandas as pd
 import pytest
 
 from caevpr import params, split
-from caevpr.data import Traversal
+from caevpr.data import EvalPair, Traversal
 from caevpr.datasets import Dataset
 from conftest import shared
 
@@ -103,3 +103,40 @@ def test_save_and_load_round_trip(robotcar_split, tmp_path):
         assert a.query.images == b.query.images
         assert all(np.array_equal(x, y) for x, y in zip(a.positives, b.positives))
     assert not list(tmp_path.glob(".*tmp*"))  # nothing half-written left behind
+
+
+def test_same_place_shows_one_place_per_dataset_whatever_its_ground_truth():
+    """The features stage's figure: a placed dataset at one position, a frame-indexed one at the pair's query
+    and its correct match, a matrix one likewise, a training-only run nearest to the placed query."""
+    east = np.arange(0.0, 100.0, 1.0)
+    run = lambda name, dy: Traversal(name, name, tuple(f"{name}/{i}" for i in range(100)),
+                                     positions=np.column_stack([east, np.full(100, dy)]))
+    a, b, c = run("a", 0.0), run("b", 1.0), run("c", 2.0)
+    summer = Traversal("summer", "summer", tuple(f"s/{i}" for i in range(20)), frames=np.arange(20))
+    winter = Traversal("winter", "winter", tuple(f"w/{i}" for i in range(20)), frames=np.arange(20))
+    night = Traversal("night", "night", tuple(f"n/{i}" for i in range(5)), frames=np.arange(5))
+    day = Traversal("day", "day", tuple(f"d/{i}" for i in range(5)), frames=np.arange(5))
+    pairs = [EvalPair.from_radius("a__b", a, b.subset(np.arange(40, 60)), 3.0),
+             EvalPair.from_frame_window("summer__winter", summer, winter.subset(np.arange(10, 20)), 0),
+             EvalPair.from_matrix("night__day", night, day, np.roll(np.eye(5, dtype=bool), 1, axis=1))]
+    travs = {t.name: t for t in (a, b, c, summer, winter, night, day)}
+    s = split.Split(travs, {n: np.full(len(t), "test", dtype=object) for n, t in travs.items()}, pairs)
+    got = split.same_place(s, travs)
+    assert got["b"] == 50 and got["a"] == 50 and got["c"] == 50  # query b/50 at x = 50
+    assert got["winter"] == 15 and got["summer"] == 15
+    assert got["day"] == 2 and got["night"] == 3  # day's 3rd query is correct for night's 4th image
+
+
+def test_route_map_draws_frame_indexed_traversals():
+    """Figure 4's strips of a frame-indexed traversal (Nordland, UACampus) were invisible: a "|" marker
+    with no line width draws nothing. Their test frames must colour the strip green."""
+    import matplotlib
+
+    from caevpr import plots
+
+    t = Traversal("winter", "winter", tuple(f"w/{i}" for i in range(30)), frames=np.arange(30))
+    fig = plots.route_map(split.Split({"winter": t}, {"winter": np.full(30, "test", dtype=object)}, []))
+    fig.canvas.draw()
+    rgb = np.asarray(fig.canvas.buffer_rgba())[..., :3].astype(int)
+    green = np.array(matplotlib.colors.to_rgb("tab:green")) * 255
+    assert (np.abs(rgb - green).sum(axis=2) < 30).sum() > 100

@@ -153,6 +153,31 @@ def test_jittered_copies_join_the_training_set_only(tmp_path):
     assert len(T.region_set(split, stores, "val")) == 8
 
 
+def test_an_evaluation_only_traversal_adds_no_maps_and_does_not_stop_training_sets(tmp_path):
+    """data.test_datasets: their traversals are all test images, so the training and validation sets skip
+    them (the train stage used to stop in Traversal.subset on their empty training region)."""
+    split, stores = _world(tmp_path)
+    extra = Traversal("campus", "day", tuple(f"campus/{i}.png" for i in range(6)), frames=np.arange(6))
+    split = S.Split({**split.traversals, "campus": extra}, {**split.regions, "campus": np.full(6, "test", dtype=object)},
+                    split.pairs)
+    stores["campus"] = _store(tmp_path / "features" / "campus", np.zeros((6, *SHAPE)), list(extra.images))
+    assert len(T.region_set(split, stores, "train")) == 48 and len(T.region_set(split, stores, "val")) == 8
+    assert len(T.region_set(split, stores, "test")) == 16 + 6
+
+
+def test_a_traversal_in_no_pair_has_its_validation_maps_cached(tmp_path):
+    """The paper's second night run only trains (it is in no pair): the features stage must still cache its
+    validation images, which the validation loss reads (the train stage stopped on them missing)."""
+    split, _ = _world(tmp_path)
+    extra = Traversal("night2", "night", tuple(f"night2/{i:03d}.png" for i in range(N)), frames=np.arange(N))
+    split = S.Split({**split.traversals, "night2": extra}, {**split.regions, "night2": split.regions["day"].copy()},
+                    split.pairs)
+    used = split.used()
+    assert set(used["night2"].images) == set(split.in_region("night2", "train").images) | set(split.in_region("night2", "val").images)
+    stores = {n: _store(tmp_path / "used" / n, np.zeros((len(t), *SHAPE)), list(t.images)) for n, t in used.items()}
+    assert len(T.region_set(split, stores, "val")) == 3 * 4 and len(T.region_set(split, stores, "train")) == 3 * 24
+
+
 def test_a_checkpoint_of_older_code_is_not_resumed(tmp_path, capsys, monkeypatch):
     _run(tmp_path, "run", _params(epochs=2))
     monkeypatch.setattr(T, "CODE_VERSION", T.CODE_VERSION + 1)

@@ -7,6 +7,8 @@ every image of which is a test image. Datasets are only ever read.
 """
 from __future__ import annotations
 
+import os
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -80,8 +82,9 @@ class Dataset:
 def _unreadable(trav: Traversal, skip: bool, skipped: dict) -> np.ndarray:
     """Indices of the images of `trav` to keep; an unreadable one stops unless `skip`."""
     bad = []
-    for i, path in enumerate(tqdm(trav.images, desc=f"checking {trav.name}", leave=False)):
-        reason = check_readable(path)
+    with ThreadPoolExecutor(max_workers=os.cpu_count() or 1) as pool:  # OpenCV decodes without the GIL
+        reasons = list(tqdm(pool.map(check_readable, trav.images), total=len(trav), desc=f"checking {trav.name}", leave=False))
+    for i, (path, reason) in enumerate(zip(trav.images, reasons)):
         if reason is None:
             continue
         if not skip:

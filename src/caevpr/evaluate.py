@@ -237,4 +237,17 @@ def load_context(P, available: list[Method], features_dir, baselines_dir, models
         elif m.kind == "cae":
             ctx.caes[m.config] = load_model(Path(models_dir) / m.config / LAST, shape)
         out.append(m)
-    return ctx, out
+    return ctx, distinct(out)
+
+
+def distinct(methods: list[Method]) -> list[Method]:
+    """The methods without repeats of an earlier one's kind, backbone and actual dimension: PCAs asked for
+    at several dimensions above the number of training maps are all capped to the same descriptor, which is
+    scored (and tabled) once, under the first dimension asked for."""
+    seen, out = set(), []
+    for m in methods:
+        key = (m.kind, m.backbone, m.dim) if m.kind in ("pca", "pca_whiten") else (m.kind, m.backbone, m.config)
+        if key not in seen:
+            seen.add(key)
+            out.append(m)
+    return out

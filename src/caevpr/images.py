@@ -1,7 +1,8 @@
 """Reading dataset images as RGB uint8 arrays, whatever they are stored as.
 
 RobotCar stores raw Bayer mosaics (GBRG) that must be demosaiced; grayscale images are expanded to
-three channels. `check_readable` is the cheap integrity pass the split stage runs over every image.
+three channels. `check_readable` is the integrity pass the split stage runs over every image: a full decode by
+the same decoder, so that what passes it is what the features stage can read.
 """
 from __future__ import annotations
 
@@ -10,7 +11,6 @@ from pathlib import Path
 
 import cv2
 import numpy as np
-from PIL import Image
 
 from .data import DatasetError
 
@@ -35,12 +35,7 @@ def mosaic_gbrg(rgb: np.ndarray) -> np.ndarray:
 
 def read_image(path: str | Path, image_format: str = "rgb") -> np.ndarray:
     """Decode one image to an (H, W, 3) uint8 RGB array; raise UnreadableImageError naming the file."""
-    data = np.fromfile(str(path), dtype=np.uint8) if Path(path).is_file() else None
-    if data is None:
-        raise UnreadableImageError(f"{path}: image file not found")
-    img = cv2.imdecode(data, cv2.IMREAD_UNCHANGED) if data.size else None
-    if img is None:
-        raise UnreadableImageError(f"{path}: cannot decode image (truncated, corrupt or not an image)")
+    img = _decode(path, _read_bytes(path))
     if img.dtype != np.uint8:
         img = (img / (np.iinfo(img.dtype).max / 255.0)).astype(np.uint8)
     if img.ndim == 2:
@@ -52,13 +47,51 @@ def read_image(path: str | Path, image_format: str = "rgb") -> np.ndarray:
     return np.ascontiguousarray(img[:, :, ::-1])  # OpenCV decodes to BGR
 
 
+def _read_bytes(path: str | Path) -> np.ndarray:
+    if not Path(path).is_file():
+        raise UnreadableImageError(f"{path}: image file not found")
+    return np.fromfile(str(path), dtype=np.uint8)
+
+
+def _decode(path, data: np.ndarray) -> np.ndarray:
+    """The one decoder of every reader (OpenCV), so the split stage's check and the features stage agree."""
+    img = cv2.imdecode(data, cv2.IMREAD_UNCHANGED) if data.size else None
+    if img is None:
+        raise UnreadableImageError(f"{path}: cannot decode image (truncated, corrupt or not an image)")
+    return img
+
+
+_PNG_SIGNATURE, _PNG_END = b"\x89PNG\r\n\x1a\n", b"IEND\xaeB`\x82"
+_JPEG_START, _JPEG_END = b"\xff\xd8", b"\xff\xd9"
+
+
+def cut_short(data: np.ndarray) -> str | None:
+    """Why a JPEG or PNG file's bytes end before its image does (no end-of-image marker, no IEND chunk), else
+    None. The pinned OpenCV refuses such files itself; this keeps the check strict with decoder builds that
+    fill a JPEG's missing rows with grey and only warn. Looks at the first and last bytes alone (zero
+    padding after a JPEG's end marker is allowed)."""
+    head, tail = data[:8].tobytes(), data[-256:].tobytes().rstrip(b"\x00")
+    if head[:2] == _JPEG_START and not tail.endswith(_JPEG_END):
+        return "JPEG data end before the end-of-image marker (file cut short)"
+    if head == _PNG_SIGNATURE and not tail.endswith(_PNG_END):
+        return "PNG data end before the IEND chunk (file cut short)"
+    return None
+
+
 def check_readable(path: str | Path) -> str | None:
-    """Return None when the file is an intact image, else the reason it is not (no full decode)."""
+    """None when `read_image` can decode the file whole, else the reason it cannot.
+
+    It decodes the file with the readers' own decoder (not PIL's header-only `verify`, which passes a JPEG
+    cut short), and refuses a JPEG or PNG whose data end early whatever the decoder build makes of it.
+    Cost: one full decode per image (bench/check.py measures it); datasets.open_dataset runs it on every core."""
     try:
-        with Image.open(path) as im:
-            im.verify()
-    except Exception as err:  # PIL raises many types for broken files
-        return f"{type(err).__name__}: {err}"
+        data = _read_bytes(path)
+        reason = cut_short(data)
+        if reason:
+            return reason
+        _decode(path, data)
+    except UnreadableImageError as err:
+        return str(err).removeprefix(f"{path}: ")
     return None
 
 

@@ -68,6 +68,18 @@ class DataParams(_Section):
     def all_traversals(self) -> list[TraversalParams]:
         return self.traversals + [t for d in self.test_datasets for t in d.traversals]
 
+    def describe(self) -> str:
+        """Every dataset read, for captions and figure titles: `root (environment)`, evaluation-only ones marked."""
+        extra = ", ".join(f"{d.root} ({d.environment})" for d in self.test_datasets)
+        return f"{self.root} ({self.environment})" + (f"; evaluation only: {extra}" if extra else "")
+
+    def dataset_of(self, traversal: str) -> str:
+        """`root (environment)` of the dataset that holds `traversal`."""
+        for d in [self, *self.test_datasets]:
+            if any(t.name == traversal for t in d.traversals):
+                return f"{d.root} ({d.environment})"
+        raise KeyError(f"traversal {traversal!r} is in no dataset of params.yaml's data section")
+
 
 class DemoTraversal(_Section):
     name: str = Field(min_length=1)

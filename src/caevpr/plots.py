@@ -35,7 +35,7 @@ def route_map(split, title: str = "") -> plt.Figure:
             m = labels == region
             if m.any():
                 ax.scatter(xy[m, 0], xy[m, 1], s=3 if on_map else 30, c=colour, label=f"{region} ({m.sum()})",
-                           linewidths=0, marker="o" if on_map else "|")
+                           linewidths=0 if on_map else 1.0, marker="o" if on_map else "|")  # "|" is all line
         ax.set_title(f"{name} ({t.condition})", fontsize=9)
         if on_map:
             ax.set_aspect("equal")
@@ -68,13 +68,16 @@ def image_grid(images: dict[str, list[np.ndarray]], titles: dict[str, list[str]]
 
 
 def save_figure(fig: plt.Figure, stem: str | Path) -> list[Path]:
-    """Write `fig` as stem.png and stem.pdf (atomically)."""
+    """Write `fig` as stem.png and stem.pdf (atomically), its title (what it shows, of which datasets) also
+    as the files' Title metadata, so a figure file says what it is."""
     out = []
+    title = fig.get_suptitle()
     for ext in ("png", "pdf"):
         path = Path(f"{stem}.{ext}")
         with atomic_write(path) as tmp:
             # no creation date in the PDF, so the same figure gives the same bytes
             meta = {"CreationDate": None} if ext == "pdf" else {}
+            meta |= {"Title": title} if title else {}
             fig.savefig(tmp, format=ext, dpi=150, bbox_inches="tight", metadata=meta)
         out.append(path)
     return out

@@ -132,9 +132,10 @@ def figure5(results: dict[str, PairResults], title: str) -> plt.Figure:
         ax.set_ylim(0, 1.02)
     axes[0, 0].set_ylabel("AP")
     handles, labels = axes[0, 0].get_legend_handles_labels()
-    fig.legend(handles, labels, loc="lower center", ncol=3, fontsize=7, bbox_to_anchor=(0.5, -0.02 - 0.035 * (len(labels) // 3)))
     fig.suptitle(title, fontsize=10)
     fig.tight_layout()
+    # below the axes whatever its length (saved with bbox_inches="tight"), not over the x labels
+    fig.legend(handles, labels, loc="upper center", ncol=max(3, len(results)), fontsize=7, bbox_to_anchor=(0.5, 0.0))
     return fig
 
 
@@ -253,14 +254,16 @@ def paper_vs_run(results: dict[str, PairResults], pair_datasets: dict[str, str],
         else:
             here = run[(run["pair"] == pair) & (run["method"].str.split(" ").str[0] == kind)]
             here = here[here["method"].str.split(" ").str[1].isin(backbones)]
-            if kind == "cae":
-                here = here[(here["dim"] == 4096) & here["method"].str.endswith("128-128-128_c1")]
+            if kind == "cae":  # the paper's configuration; 4096-d at its 480x640 input, smaller below it
+                here = here[here["method"].str.endswith("128-128-128_c1")]
             if here.empty:
                 why = f"this run has no {what}"
             else:
                 found = here.iloc[0]
                 b = found["method"].split(" ")[1]
                 why = f"counterpart: {found['label']} ({weights.get(b, '?')} weights; the paper: {what})"
+                if kind == "cae" and int(found["dim"]) != 4096:
+                    why += f"; {int(found['dim'])}-d at this run's input size, 4096-d at the paper's 480x640"
         for metric in ("AP", "R@1", "R@5", "R@10"):
             mine = None if found is None else round(float(found[metric]), 3)
             rows.append({"dataset": cell["dataset"], "method": cell["method"], "metric": metric,

@@ -49,11 +49,12 @@ class Split:
         return self.traversals[name].subset(self.regions[name] == region)
 
     def used(self) -> dict[str, Traversal]:
-        """Per traversal, the images a later stage reads: training images, whole database traversals and
-        the queries of every pair (buffer images of traversals that are only queried are left out)."""
+        """Per traversal, the images a later stage reads: training and validation images (the CAE's training
+        set and validation loss, of every traversal, also one in no pair), whole database traversals and the
+        queries of every pair (buffer images of traversals that are only queried are left out)."""
         out = {}
         for name, trav in self.traversals.items():
-            keep = self.regions[name] == "train"
+            keep = np.isin(self.regions[name], ("train", "val"))
             for p in self.pairs:
                 if p.database.name == name:
                     keep[:] = True
@@ -264,6 +265,51 @@ def region_counts(split: Split) -> pd.DataFrame:
     for r in (*REGIONS, BUFFER):
         df[f"{r}_share"] = (df[r] / df["images"]).round(3)
     return df
+
+
+def same_place(split: Split, used: dict[str, Traversal]) -> dict[str, int]:
+    """For a figure of one place under every condition: per traversal of `used`, the index of one image.
+
+    Traversals linked by evaluation pairs form one dataset, and each dataset shows one place: the middle
+    query of its first test pair. A traversal with positions takes its image nearest to that query; the
+    pair's own traversals otherwise take the query itself and its first correct database match (by frame
+    window or ground-truth matrix); any other frame-indexed traversal its nearest frame. A traversal in
+    no pair (one that only trains) is placed by position against the first placed pair, else its middle."""
+    test = [p for p in split.pairs if p.region == "test"]
+    group = {n: n for n in split.traversals}
+
+    def root(n):
+        while group[n] != n:
+            n = group[n]
+        return n
+
+    for p in test:
+        group[root(p.query.name)] = root(p.database.name)
+    first = {}
+    for p in test:
+        first.setdefault(root(p.database.name), p)
+    placed = next((p for p in test if p.query.positions is not None), None)
+    out = {}
+    for name, trav in used.items():
+        p = first.get(root(name))
+        if p is None and placed is not None and trav.positions is not None:
+            p = placed
+        if p is None:
+            out[name] = len(trav) // 2
+            continue
+        i = p.n_queries // 2
+        row = {img: k for k, img in enumerate(trav.images)}
+        if trav.positions is not None and p.query.positions is not None:
+            out[name] = int(np.argmin(np.linalg.norm(trav.positions - p.query.positions[i], axis=1)))
+        elif name == p.query.name:
+            out[name] = row.get(p.query.images[i], len(trav) // 2)
+        elif name == p.database.name:
+            out[name] = row.get(p.database.images[p.positives[i][0]], len(trav) // 2)
+        elif trav.frames is not None and p.query.frames is not None:
+            out[name] = int(np.argmin(np.abs(trav.frames - p.query.frames[i])))
+        else:
+            out[name] = len(trav) // 2
+    return out
 
 
 def table1(split: Split, environment: str) -> pd.DataFrame:

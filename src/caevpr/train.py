@@ -134,11 +134,12 @@ class MapSet:
 
 def region_set(split, stores: dict[str, FeatureStore], region: str) -> MapSet:
     """The maps of every traversal's images in `region` (the training set: region "train", which also
-    takes the colour-jittered training copies among `stores`)."""
+    takes the colour-jittered training copies among `stores`). Traversals with no image in `region` add
+    nothing: evaluation-only datasets (`data.test_datasets`) are all test images and never train."""
     parts = []
     for name, store in stores.items():
         base, jittered, _ = name.partition(JITTER)
-        if jittered and region != "train":
+        if (jittered and region != "train") or not (split.regions[base] == region).any():
             continue
         parts.append((store, store.rows(split.in_region(base, region).images)))
     return MapSet.of(parts)
