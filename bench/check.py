@@ -28,6 +28,14 @@ from skimage import data as photos
 from caevpr.images import check_readable, mosaic_gbrg
 
 
+def cpu_model() -> str:
+    """The CPU's model name (/proc/cpuinfo), else the architecture."""
+    try:
+        return next(l.split(":", 1)[1].strip() for l in open("/proc/cpuinfo") if l.startswith("model name"))
+    except (OSError, StopIteration):
+        return platform.machine()
+
+
 def pil_verify(path) -> str | None:
     try:
         with Image.open(path) as im:
@@ -54,7 +62,7 @@ def main() -> int:
     ap.add_argument("--paper", type=int, default=200_000, help="images of the paper-sized estimate")
     args = ap.parse_args()
     cores = os.cpu_count() or 1
-    print(f"machine: {platform.processor() or platform.machine()}, {cores} cores; OpenCV {cv2.__version__}")
+    print(f"machine: {cpu_model()}, {cores} cores; OpenCV {cv2.__version__}")
     sources = [photos.astronaut(), photos.chelsea(), photos.coffee(), photos.rocket()]
     base = Path(tempfile.mkdtemp(prefix="check_"))
     try:

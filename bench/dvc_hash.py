@@ -30,6 +30,14 @@ from pathlib import Path
 import numpy as np
 
 
+def cpu_model() -> str:
+    """The CPU's model name (/proc/cpuinfo), else the architecture."""
+    try:
+        return next(l.split(":", 1)[1].strip() for l in open("/proc/cpuinfo") if l.startswith("model name"))
+    except (OSError, StopIteration):
+        return platform.machine()
+
+
 def dvc(cwd: Path, *args: str) -> float:
     """Seconds one `dvc <args>` takes (it must succeed)."""
     started = time.perf_counter()
@@ -56,7 +64,7 @@ def main() -> int:
     ap.add_argument("--mb", type=int, default=1024, help="size of the large file")
     ap.add_argument("--tmp", default=None, help="where to make the trees (default: the system's temp folder)")
     args = ap.parse_args()
-    print(f"machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores; python {platform.python_version()}")
+    print(f"machine: {cpu_model()}, {os.cpu_count()} cores; python {platform.python_version()}")
     base = Path(tempfile.mkdtemp(prefix="dvc_hash_", dir=args.tmp))
     try:
         rng = np.random.default_rng(0)

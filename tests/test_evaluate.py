@@ -33,8 +33,15 @@ def test_incremental_pca_matches_scikit_learn_pca(tmp_path):
     pca = BL.fit_pca(maps, 5, batch=16)
     flat = maps.read(np.arange(len(maps))).numpy().reshape(len(maps), -1)
     flat /= np.linalg.norm(flat, axis=1, keepdims=True)
-    ref = PCA(n_components=5).fit(flat)
-    np.testing.assert_allclose(pca.explained_variance, ref.explained_variance_, rtol=0.05)
+    # the exact reference: svd_solver "auto" picks the unseeded randomized solver here, which made this test
+    # pass or fail by chance
+    ref = PCA(n_components=5, svd_solver="full").fit(flat)
+    whole = BL.fit_pca(maps, 5, batch=len(maps))  # one partial fit: the exact PCA
+    np.testing.assert_allclose(whole.explained_variance, ref.explained_variance_, rtol=1e-3)
+    np.testing.assert_allclose(np.abs(whole.components @ ref.components_.T), np.eye(5), atol=1e-3)
+    # three batches of 16: the incremental estimate, whose last components' variance comes out ~6% low here
+    np.testing.assert_allclose(pca.explained_variance[0], ref.explained_variance_[0], rtol=0.02)
+    np.testing.assert_allclose(pca.explained_variance, ref.explained_variance_, rtol=0.1)
     np.testing.assert_allclose(pca.components @ pca.components.T, np.eye(5), atol=1e-4)
     assert BL.fit_pca(maps, 500).dim == len(maps)  # no more components than training maps
     z = pca.project(flat.reshape(len(maps), *maps.shape), whiten=True)

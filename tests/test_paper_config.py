@@ -36,7 +36,7 @@ PAPER = yaml.safe_load((ROOT / "configs/paper.yaml").read_text())
 RUNS = {t["name"]: t["condition"] for t in PAPER["data"]["traversals"]}
 LOOK = {"sun/cloud": "sun_cloud", "night": "night", "autumn": "autumn", "snow": "snow"}  # demo conditions
 NORDLAND_FRAMES = range(10, 410, 10)  # 40 real frames per season
-CAMPUS = 16  # UACampus places
+CAMPUS = 24  # UACampus places (at least 20: Recall@20)
 TABLE1 = ["dbSummer vs. qWinter", "dbNight vs. qDay", "dbNight vs. qAutumn", "dbNight vs. qSnow",
           "dbSunCloud vs. qSnow", "dbSunCloud vs. qAutumn"]  # the paper's Table 1, in configs/paper.yaml's order
 D3 = [8, 128]
