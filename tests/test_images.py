@@ -37,18 +37,15 @@ def test_the_check_refuses_every_cut_short_file_the_reader_cannot_decode(tmp_pat
             assert reason is not None and ("cut short" in reason or "cannot decode" in reason), (cut.name, reason)
 
 
-def test_a_jpeg_cut_short_is_named_as_such_and_zero_padding_is_not():
+def test_a_jpeg_cut_short_is_named_as_such_and_zero_padding_is_not(tmp_path):
     """The case PIL's verify() let through (it reads the header only): a JPEG cut at half."""
-    import tempfile
-
-    with tempfile.TemporaryDirectory() as d:
-        whole = _write(Path(d) / "a.jpg")
-        half = Path(d) / "half.jpg"
-        half.write_bytes(whole[: len(whole) // 2])
-        assert "end-of-image marker" in check_readable(half)
-        padded = Path(d) / "padded.jpg"
-        padded.write_bytes(whole + b"\x00" * 100)  # zero padding after the end marker is an intact JPEG
-        assert check_readable(padded) is None
+    whole = _write(tmp_path / "a.jpg")
+    half = tmp_path / "half.jpg"
+    half.write_bytes(whole[: len(whole) // 2])
+    assert "end-of-image marker" in check_readable(half)
+    padded = tmp_path / "padded.jpg"
+    padded.write_bytes(whole + b"\x00" * 100)  # zero padding after the end marker is an intact JPEG
+    assert check_readable(padded) is None
 
 
 def test_a_truncated_jpeg_in_a_dataset_is_skipped_and_counted_or_named(tmp_path):
