@@ -12,6 +12,7 @@ stages:
       - src/caevpr/images.py
       - src/caevpr/io.py
       - src/caevpr/plots.py
+      - src/caevpr/progress.py
     params:
       - demo
     outs:
@@ -39,6 +40,7 @@ stages:
       - src/caevpr/images.py
       - src/caevpr/io.py
       - src/caevpr/plots.py
+      - src/caevpr/progress.py
       - ${data.root}              # (data.test_datasets' roots are tracked through the data params only)
     params:
       - data
@@ -72,6 +74,8 @@ stages:
       - src/caevpr/data.py
       - src/caevpr/images.py
       - src/caevpr/io.py
+      - src/caevpr/plots.py
+      - src/caevpr/progress.py
       - data/split
       - ${data.root}              # the image contents, not only the paths in data/split
     params:
@@ -110,6 +114,7 @@ stages:
       - src/caevpr/data.py
       - src/caevpr/io.py
       - src/caevpr/plots.py
+      - src/caevpr/progress.py
       - data/split
       - data/features/${item.backbone}-${features.height}x${features.width}
     params:                       # not the lists: adding a d3 must not retrain the others
@@ -150,6 +155,7 @@ stages:
       - src/caevpr/notebook.py
       - src/caevpr/params.py
       - src/caevpr/baselines.py
+      - src/caevpr/methods.py
       - src/caevpr/features.py
       - src/caevpr/retrieval.py
       - src/caevpr/train.py
@@ -179,6 +185,8 @@ stages:
         - src/caevpr/notebook.py
         - src/caevpr/params.py
         - src/caevpr/evaluate.py
+        - src/caevpr/methods.py
+        - src/caevpr/progress.py
         - src/caevpr/baselines.py
         - src/caevpr/retrieval.py
         - src/caevpr/metrics.py
@@ -215,10 +223,12 @@ stages:
         - reports/plots/${item.database}__${item.query}/pr:
             x: recall
             y: precision
+            template: simple      # no smoothing: a PR curve is drawn as measured
             cache: false
         - reports/plots/${item.database}__${item.query}/distances:
             x: distance
             y: share
+            template: simple
             cache: false
 
   report:
@@ -229,7 +239,8 @@ stages:
       - src/caevpr/params.py
       - src/caevpr/report.py
       - src/caevpr/paper_table3.csv
-      - src/caevpr/evaluate.py
+      - src/caevpr/methods.py
+      - src/caevpr/landing.py
       - src/caevpr/plots.py
       - src/caevpr/images.py
       - src/caevpr/split.py
@@ -238,6 +249,7 @@ stages:
       - reports/plots
       - reports/metrics
       - reports/tables/table1_datasets.md
+      - reports/tables/table1_datasets.csv
     params:
       - report
       - data                      # captions and figure titles name every dataset (data.test_datasets too)
@@ -262,9 +274,7 @@ stages:
           cache: false
       - reports/index.html:
           cache: false
-      - reports/figures/fig1_examples.png:
-          cache: false
-      - reports/figures/fig1_examples.pdf:
+      - reports/figures/fig1_examples.jpg:
           cache: false
       - reports/figures/fig5_ap_vs_dimension.png:
           cache: false
@@ -287,4 +297,4 @@ plots:
   - reports/figures/fig5_ap_vs_dimension.png
   - reports/figures/fig6_distance_distributions.png
   - reports/figures/fig7_precision_recall.png
-  - reports/figures/fig1_examples.png
+  - reports/figures/fig1_examples.jpg

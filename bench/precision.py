@@ -25,7 +25,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from caevpr import evaluate, features, params, split
+from caevpr import evaluate, features, methods, params, split
 
 
 def side_by_side(wide: pd.DataFrame, r1: str = "R@1", ap: str = "AP") -> pd.DataFrame:
@@ -77,7 +77,7 @@ def main() -> int:
         subprocess.run(["dvc", "repro", "train", "baselines"], check=True)
     s = only_test_pairs(split.load("data/split"))
     names = list(s.used())
-    available, _ = evaluate.methods(P)
+    available, _ = methods.listed(P)
     root = Path(args.dir)
     shutil.rmtree(root, ignore_errors=True)
 
@@ -89,9 +89,9 @@ def main() -> int:
         built.append(f"{label}: {table['images'].sum()} images, {', '.join(sorted(set(table['precision'])))}, "
                      f"{time.perf_counter() - started:.0f} s")
         Pl = P.model_copy(update={"features": fp})
-        ctx, methods = evaluate.load_context(Pl, available, root / label, "data/baselines", "data/models", names)
+        ctx, scored = evaluate.load_context(Pl, available, root / label, "data/baselines", "data/models", names)
         for pair in s.pairs:
-            for m in methods:
+            for m in scored:
                 r = evaluate.evaluate_method(m, ctx, pair, [1], 1, P.evaluate.histogram_bins)
                 scores.append({"pair": pair.name, "method": m.label, "path": label, "queries": pair.n_queries,
                                "R@1": r.recall[1], "AP": r.pr.ap})

@@ -11,8 +11,16 @@ VENV=.venv
 STAMP=$VENV/.caevpr-setup
 want=$(cat environment/requirements.txt pyproject.toml | sha256sum | cut -d' ' -f1)
 
+# dvc plots show with vega inlined (DVC's page loads it from a CDN): this clone's plots.html_template
+plots_template() {
+  [ -f .dvc/plots_template.html ] && return 0
+  "$VENV/bin/python" environment/plots_template.py .dvc/plots_template.html
+  "$VENV/bin/python" -m dvc config --local plots.html_template plots_template.html
+}
+
 if [ -x "$VENV/bin/python" ] && [ -f "$STAMP" ] && [ "$(cat "$STAMP")" = "$want" ] \
    && "$VENV/bin/python" -c "import caevpr" 2>/dev/null; then
+  plots_template
   echo "environment: .venv is up to date"
   exit 0
 fi
@@ -25,5 +33,7 @@ quiet() { grep -v -E "is ignored: it is neither a file nor a directory" || true;
 "$VENV/bin/python" -m pip install -q --no-deps -e . 2>&1 | quiet
 "$VENV/bin/python" -m ipykernel install --sys-prefix --name caevpr --display-name "caevpr (.venv)" >/dev/null
 "$VENV/bin/python" -c "import caevpr, torch, papermill, dvc" # fail here, not later, if something is missing
+rm -f .dvc/plots_template.html  # remade from the pinned package
+plots_template
 echo "$want" > "$STAMP"
 echo "environment: ready (activate with: . .venv/bin/activate)"

@@ -9,6 +9,7 @@ from sklearn.decomposition import PCA
 
 from caevpr import baselines as BL
 from caevpr import evaluate as E
+from caevpr import methods as MT
 from caevpr import report as RP
 from caevpr import train as T
 from conftest import ROOT
@@ -57,14 +58,14 @@ def test_evaluation_and_report_from_saved_results(tmp_path):
     ctx = E.Context(stores={"synthetic": stores})
     ctx.pcas[("synthetic", 4)] = BL.fit_pca(T.region_set(split, stores, "train"), 4)
     ctx.caes[CFG.name] = T.load_model(tmp_path / "model" / T.LAST, stores["day"].shape[1:])
-    methods = [E.Method("raw", "synthetic", 8 * 16 * 12), E.Method("gem", "synthetic", 8),
-               E.Method("pca_whiten", "synthetic", 4, config="4"), E.Method("cae", "synthetic", 4, config=CFG.name)]
+    methods = [MT.Method("raw", "synthetic", 8 * 16 * 12), MT.Method("gem", "synthetic", 8),
+               MT.Method("pca_whiten", "synthetic", 4, config="4"), MT.Method("cae", "synthetic", 4, config=CFG.name)]
     results = [E.evaluate_method(m, ctx, pair, (1, 5, 10), keep=3, bins=20) for m in methods]
     raw = results[0]
     assert raw.recall[1] > 0.9  # the synthetic places are easy for the raw map
     assert raw.distances.true_counts.sum() == sum(len(p) for p in pair.positives)
     assert raw.distances.true_counts.sum() + raw.distances.false_counts.sum() == pair.n_queries * len(pair.database)
-    missing = [E.Method("netvlad", "vgg16", 4096, missing="a checkpoint")]
+    missing = [MT.Method("netvlad", "vgg16", 4096, missing="a checkpoint")]
     E.write_results(pair, results, missing, tmp_path / "eval" / pair.name, tmp_path / "plots" / pair.name,
                     tmp_path / "metrics.json")
     assert (tmp_path / "plots" / pair.name / "pr" / "raw_synthetic.csv").is_file()
@@ -93,8 +94,6 @@ def test_evaluation_and_report_from_saved_results(tmp_path):
     assert vs.query("dataset == 'Nordland' and method == 'OursV (4096d)' and metric == 'R@1'")["paper"].item() == 0.946
     with pytest.raises(ValueError, match="not in the paper's Table 3"):
         RP.paper_vs_run(loaded, {pair.name: "Oxford"}, {})
-    RP.write_index(tmp_path / "index.html", tmp_path)
-    assert "06_report.html" in (tmp_path / "index.html").read_text()
     with pytest.raises(FileNotFoundError, match="run dvc repro"):
         RP.load(tmp_path / "eval", tmp_path / "plots", ["nope"])
 
@@ -106,7 +105,7 @@ def test_listed_cae_dimensions_are_those_of_the_models(config):
     from caevpr.cae import CAE, CAEConfig
 
     P = params.load(ROOT / config)
-    available, _ = E.methods(P)
+    available, _ = MT.listed(P)
     caes = [m for m in available if m.kind == "cae"]
     assert len(caes) == len(P.train.backbones) * len(P.train.d3) * len(P.train.variants)
     for m in caes[:: max(1, len(caes) // 6)]:
@@ -119,10 +118,10 @@ def test_listed_cae_dimensions_are_those_of_the_models(config):
 def test_pcas_capped_to_the_same_dimension_are_scored_once():
     """configs/paper.yaml asks for PCA to 256, 1024 and 4096; on fewer training maps all three are the same
     PCA, which Table 3 used to list three times."""
-    asked = [E.Method(k, "vgg16", d, config=str(d)) for d in (256, 1024, 4096) for k in ("pca", "pca_whiten")]
-    capped = [E.Method(m.kind, m.backbone, min(m.dim, 200), config=m.config) for m in asked]
-    kept = E.distinct([E.Method("raw", "vgg16", 9), *capped, E.Method("cae", "vgg16", 8, config="a"),
-                       E.Method("cae", "vgg16", 8, config="b")])
+    asked = [MT.Method(k, "vgg16", d, config=str(d)) for d in (256, 1024, 4096) for k in ("pca", "pca_whiten")]
+    capped = [MT.Method(m.kind, m.backbone, min(m.dim, 200), config=m.config) for m in asked]
+    kept = MT.distinct([MT.Method("raw", "vgg16", 9), *capped, MT.Method("cae", "vgg16", 8, config="a"),
+                       MT.Method("cae", "vgg16", 8, config="b")])
     assert [(m.kind, m.config, m.dim) for m in kept] == [("raw", "", 9), ("pca", "256", 200), ("pca_whiten", "256", 200),
                                                          ("cae", "a", 8), ("cae", "b", 8)]
-    assert len(E.distinct(asked)) == 6  # uncapped, every dimension is its own descriptor
+    assert len(MT.distinct(asked)) == 6  # uncapped, every dimension is its own descriptor

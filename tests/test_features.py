@@ -142,7 +142,7 @@ def test_killed_extraction_resumes_and_gives_the_same_bytes(tmp_path, lite0):
 @pytest.mark.skipif(not F.bf16_supported(), reason="this CPU has no native bfloat16 (AVX512-BF16/AMX)")
 @pytest.mark.parametrize("name, weights, max_relative_l2", [
     # Lite0 with its stage at 120x160 in bf16 too (fp32_steps=3) was 2.1-3.3% off on these photos, and 7-8% on
-    # Nordland, where that moved the raw map's Recall@1 by 0.016 (README, "Retrieval with fast-path maps")
+    # Nordland, where that moved the raw map's Recall@1 by 0.016 (docs/benchmarks.md, "Retrieval with fast-path maps")
     ("efficientnet_lite0", B.IMAGENET, 0.02), ("vgg16", B.RANDOM, None), ("alexnet", B.RANDOM, None)])
 def test_bf16_fast_path_agrees_with_fp32(name, weights, max_relative_l2):
     photos = [skdata.chelsea(), skdata.astronaut(), skdata.coffee(), skdata.rocket()]

@@ -5,7 +5,7 @@ import torch
 
 from caevpr import params
 from caevpr.backbones import WeightsError
-from caevpr.evaluate import methods
+from caevpr.methods import listed
 from caevpr.netvlad import NetVLAD, load_netvlad
 from conftest import ROOT
 
@@ -38,11 +38,11 @@ def test_netvlad_is_loaded_from_a_checkpoint_and_listed_only_with_its_backbone(t
     raw = params.yaml.safe_load((ROOT / "params.yaml").read_text())
     raw["evaluate"]["netvlad"] = str(ckpt)
     P = params.parse(raw)
-    _, missing = methods(P)
+    _, missing = listed(P)
     assert "vgg16 in features.backbones with weights" in missing[0].missing
     raw["features"]["backbones"].append({"name": "vgg16", "weights": str(ckpt)})
-    available, missing = methods(params.parse(raw))
+    available, missing = listed(params.parse(raw))
     assert any(m.kind == "netvlad" and m.dim == 4096 for m in available) and not missing
     raw["evaluate"]["netvlad"] = None
-    _, missing = methods(params.parse(raw))
+    _, missing = listed(params.parse(raw))
     assert "not available" not in missing[0].missing and "Pitts30k NetVLAD checkpoint" in missing[0].missing

@@ -23,9 +23,8 @@ import scipy.io
 import torch
 import torchvision
 import yaml
-from PIL import Image
 
-from caevpr import datasets, demo, params, split
+from caevpr import datasets, demo, params, plots, split
 from caevpr.images import read_image
 from caevpr.robotcar import AUTHORS_CSV, IMAGE_DIR
 from conftest import ROOT, copy_repo, dvc, shared, smooth_rgb
@@ -175,12 +174,12 @@ def test_paper_vs_run_has_a_run_value_in_every_cell(repo):
 def test_figures_exist_and_name_the_datasets_they_show(repo):
     every = ("robotcar (urban)", "nordland (train journey)", "uacampus (campus)")
     for name in ("fig4_route_split", "fig5_ap_vs_dimension", "fig6_distance_distributions", "fig7_precision_recall"):
-        title = Image.open(repo / f"reports/figures/{name}.png").text["Title"]
+        title = plots.figure_title(repo / f"reports/figures/{name}.png")
         assert all(d in title for d in every), (name, title)
         assert (repo / f"reports/figures/{name}.pdf").stat().st_size > 10_000
-    title = Image.open(repo / "reports/figures/fig1_examples.png").text["Title"]
+    title = plots.figure_title(repo / "reports/figures/fig1_examples.jpg")
     assert "dbNight vs. qSnow" in title and "robotcar (urban)" in title, title
-    assert "fig1_examples.png" in (repo / "reports/index.html").read_text()
+    assert "figures/fig1_examples.jpg" in (repo / "reports/index.html").read_text()
 
 
 @pytest.fixture(scope="module")

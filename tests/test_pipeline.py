@@ -1,5 +1,7 @@
 """`dvc repro` end to end on a tiny demo town, in a temporary copy of the repository."""
 import json
+import sys
+from pathlib import Path
 
 import pandas as pd
 import pytest
@@ -40,9 +42,9 @@ def test_repro_runs_every_stage_then_is_a_no_op(repo):
               "data/baselines/efficientnet_lite0/pca-256.npz", "reports/eval/night__snow/metrics.json",
               "reports/plots/night__snow/pr/raw_efficientnet_lite0.csv", "reports/metrics/eval_night__snow.json", "reports/06_report.html",
               "reports/tables/table2_ablation.md", "reports/tables/table3_results.md",
-              *[f"reports/figures/{f}.{ext}" for f in ("fig1_examples", "fig5_ap_vs_dimension",
-                                                       "fig6_distance_distributions", "fig7_precision_recall")
-                for ext in ("png", "pdf")]):
+              "reports/figures/fig1_examples.jpg", "reports/index.html",
+              *[f"reports/figures/{f}.{ext}" for f in ("fig5_ap_vs_dimension", "fig6_distance_distributions",
+                                                       "fig7_precision_recall") for ext in ("png", "pdf")]):
         assert (repo / f).is_file(), f
     assert "dbNight vs. qSnow" in (repo / "reports/tables/table1_datasets.md").read_text()
     assert json.loads((repo / STORE / "snow/index.json").read_text())["shape"][1:] == [112, 16, 12]
@@ -58,6 +60,35 @@ def test_repro_runs_every_stage_then_is_a_no_op(repo):
     assert "OursE 8-8-4 c1 (4-d)" in (repo / "reports/tables/table3_results.md").read_text()
     again = dvc(repo, "repro")
     assert "Running stage" not in again and "up to date" in again
+
+
+def test_rendered_notebooks_carry_no_warning_box_and_no_machine_paths(repo):
+    rendered = sorted((repo / "reports").glob("*.ipynb"))
+    assert len(rendered) >= len(STAGES)
+    for nb in rendered:
+        text = nb.read_text()
+        assert "TqdmWarning" not in text and "IProgress" not in text, nb.name
+        assert str(repo) not in text and sys.prefix not in text and str(Path.home()) + "/" not in text, nb.name
+        stderr = [o for c in json.loads(text)["cells"] for o in c.get("outputs", []) if o.get("name") == "stderr"]
+        assert not stderr, (nb.name, stderr[:2])
+    features = json.loads((repo / "reports/02_features.ipynb").read_text())
+    bars = [o["text"] for c in features["cells"] for o in c.get("outputs", []) if o.get("name") == "stdout"]
+    assert any("100%" in "".join(t) and "\r" not in "".join(t) for t in bars)  # the bars' last state, as text
+
+
+def test_dvc_plots_show_needs_no_cdn_with_the_projects_template(repo, tmp_path):
+    """environment/plots_template.py inlines vega, vega-lite and vega-embed; DVC's own page loads them from a CDN."""
+    import subprocess
+
+    template = tmp_path / "plots_template.html"
+    subprocess.run([sys.executable, str(repo / "environment/plots_template.py"), str(template)], check=True)
+    dvc(repo, "plots", "show", "--html-template", str(template), "-o", str(tmp_path / "plots"))
+    page = (tmp_path / "plots/index.html").read_text()
+    assert "<script src=" not in page and "cdn.jsdelivr" not in page
+    assert "window.vegaEmbed=" in page and page.count("vegaEmbed('#") >= 3  # the bundle, and charts that call it
+    default = tmp_path / "default"
+    dvc(repo, "plots", "show", "-o", str(default))
+    assert "cdn.jsdelivr.net/npm/vega" in (default / "index.html").read_text()  # what the template replaces
 
 
 def test_changing_a_split_parameter_reruns_the_split_and_what_follows_it(repo):
@@ -88,6 +119,18 @@ def test_adding_a_backbone_computes_only_its_stores(repo):
     rendered = (repo / "reports/02_features.ipynb").read_text()
     for trav in ("sun_cloud", "night", "autumn", "snow"):
         assert f"reusing complete store {STORE}/{trav}" in rendered  # not recomputed
+
+
+def test_a_stage_notebook_runs_from_the_notebooks_folder_as_in_jupyterlab(repo, tmp_path):
+    """JupyterLab starts a kernel in notebooks/: the split notebook, run there cell by cell with its default
+    parameters, finds params.yaml and gives the same split as under DVC."""
+    import papermill as pm
+
+    before = (repo / "data/split/split.csv").read_bytes()
+    pm.execute_notebook(str(repo / "notebooks/01_split.ipynb"), str(tmp_path / "run.ipynb"), kernel_name="caevpr",
+                        cwd=str(repo / "notebooks"), progress_bar=False)
+    assert (repo / "data/split/split.csv").read_bytes() == before
+    assert not (repo / "notebooks/data").exists() and not (repo / "notebooks/reports").exists()
 
 
 def test_train_processes_2_makes_the_stage_train_under_torchrun(repo):

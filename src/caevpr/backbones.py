@@ -121,7 +121,7 @@ def _efficientnet_lite(n: int) -> Callable[[], Trunk]:
         # with no activation: the map is "before ReLU" as for VGG16's conv5_3
         # the stem and stages 0-1 (240x320, 120x160) stay in fp32 on the fast path: in bf16, stage 1 alone
         # nearly triples the map's error (relative L2 on 16 Nordland frames: 6.9% against 2.4%), and keeping
-        # it in fp32 costs 40% of the fast path's speed (README, "Retrieval with fast-path maps")
+        # it in fp32 costs 40% of the fast path's speed (docs/benchmarks.md, "Retrieval with fast-path maps")
         blocks = net.blocks[:5]
         return Trunk({"conv_stem": net.conv_stem, "bn1": net.bn1, "blocks": blocks},
                      steps=[net.conv_stem, net.bn1, *blocks], fp32_steps=4)

@@ -15,6 +15,7 @@ import torch
 from sklearn.decomposition import IncrementalPCA
 
 from .io import atomic_write
+from .methods import NETVLAD_DIM, listed, pca_path
 from .retrieval import l2_normalise
 
 POOLINGS = ("gem", "max", "avg")
@@ -93,12 +94,11 @@ def fit_all(P, split, features_dir: str | Path, out: str | Path) -> "pd.DataFram
     region's maps (never validation or test), saved as `<out>/<backbone>/pca-<dim>.npz`."""
     import pandas as pd
 
-    from .evaluate import NETVLAD_DIM, methods, pca_path
     from .features import open_stores
     from .train import region_set
 
     rows = []
-    with_netvlad = any(m.kind == "netvlad" for m in methods(P)[0])
+    with_netvlad = any(m.kind == "netvlad" for m in listed(P)[0])
     for bp in P.features.backbones:
         stores = open_stores(features_dir, bp, P.features, list(split.used()))
         maps = region_set(split, stores, "train")

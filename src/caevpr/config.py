@@ -56,7 +56,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"{args.config}: {len(problems)} thing(s) missing; nothing was changed:", file=sys.stderr)
         for p in problems:
             print(f"  - {p}", file=sys.stderr)
-        print("See README.md (Datasets) for where each dataset comes from and how to lay it out.", file=sys.stderr)
+        print("See docs/datasets.md for where each dataset comes from and how to lay it out.", file=sys.stderr)
         return 1
     if args.check:
         print(f"{args.config}: every dataset and weights file is in place")

@@ -13,7 +13,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
-from tqdm import tqdm
+from .progress import progress
 
 from . import interchange, nordland, robotcar, uacampus
 from .data import DatasetError, GroundTruth, Traversal
@@ -83,7 +83,7 @@ def _unreadable(trav: Traversal, skip: bool, skipped: dict) -> np.ndarray:
     """Indices of the images of `trav` to keep; an unreadable one stops unless `skip`."""
     bad = []
     with ThreadPoolExecutor(max_workers=os.cpu_count() or 1) as pool:  # OpenCV decodes without the GIL
-        reasons = list(tqdm(pool.map(check_readable, trav.images), total=len(trav), desc=f"checking {trav.name}", leave=False))
+        reasons = list(progress(pool.map(check_readable, trav.images), total=len(trav), desc=f"checking {trav.name}", leave=False))
     for i, (path, reason) in enumerate(zip(trav.images, reasons)):
         if reason is None:
             continue

@@ -17,7 +17,7 @@ from pathlib import Path
 
 import cv2
 import numpy as np
-from tqdm import tqdm
+from .progress import progress
 
 from .images import mosaic_gbrg
 from .io import atomic_dir
@@ -641,6 +641,6 @@ def generate(p, out: str | Path, workers: int = 2) -> dict:
             jobs += [(d, k, run / IMAGE_DIR / f"{ts}.png") for k, ts in enumerate(d.timestamps)]
             summary["traversals"][d.name] = {"condition": d.condition, "images": len(d.timestamps)}
         with ProcessPoolExecutor(max_workers=workers, initializer=_init_worker, initargs=(world, p.width, p.height)) as pool:
-            for _ in tqdm(pool.map(_render_to_file, jobs, chunksize=8), total=len(jobs), desc="rendering demo town"):
+            for _ in progress(pool.map(_render_to_file, jobs, chunksize=8), total=len(jobs), desc="rendering demo town"):
                 pass
     return summary

@@ -1,6 +1,6 @@
 """Scoring every descriptor method on one evaluation pair: Recall@N, PR/AP, distance distributions, top-k.
 
-A `Method` names one way of describing images (raw map, pooling, PCA, a trained CAE, NetVLAD); `Context`
+Each `methods.Method` (raw map, pooling, PCA, a trained CAE, NetVLAD) is computed from a `Context`, which
 holds what computing them needs (feature stores, fitted PCAs, trained CAEs). Every method is scored on the
 same queries and database, and its results are written as data files that the report stage reads.
 """
@@ -18,35 +18,7 @@ from . import baselines, metrics, retrieval
 from .data import EvalPair
 from .features import FeatureStore
 from .io import atomic_dir, atomic_write
-
-NETVLAD_DIM = 4096  # the paper's NetVLAD row: PCA-whitened to 4096-d
-LETTER = {"alexnet": "A", "alexnet_matconvnet": "A", "vgg16": "V"}  # the paper's OursA / OursV; else OursE
-
-
-@dataclass(frozen=True)
-class Method:
-    """One descriptor: `kind` in raw | gem | max | avg | pca | pca_whiten | cae | netvlad, on `backbone`."""
-
-    kind: str
-    backbone: str
-    dim: int = 0
-    config: str = ""  # CAE configuration name (efficientnet_lite0_128-128-128_c1), or a PCA's requested dimension
-    missing: str = ""  # what an unavailable method needs
-
-    @property
-    def name(self) -> str:
-        detail = self.config[len(self.backbone) + 1:] if self.kind == "cae" else self.config
-        return " ".join(x for x in (self.kind, self.backbone, detail) if x)
-
-    @property
-    def label(self) -> str:
-        """The paper's naming: OursA / OursV (OursE for EfficientNet-Lite), the backbone name for raw maps."""
-        if self.kind == "cae":
-            widths, variant = self.config.split("_")[-2:]
-            return f"Ours{LETTER.get(self.backbone, 'E')} {widths} {variant} ({self.dim}-d)"
-        names = {"raw": "raw", "gem": "GeM", "max": "max-pool", "avg": "avg-pool", "pca": "PCA",
-                 "pca_whiten": "PCA-whitened", "netvlad": "NetVLAD"}
-        return f"{self.backbone} {names[self.kind]} ({self.dim}-d)" if self.dim else f"{self.backbone} {names[self.kind]}"
+from .methods import Method, distinct, pca_path, slug
 
 
 @dataclass
@@ -93,7 +65,7 @@ class MethodResult:
     method: Method
     recall: dict[int, float]
     pr: metrics.PRCurve
-    distances: metrics.DistanceHistograms
+    distances: retrieval.DistanceHistograms
     neighbours: retrieval.Neighbours  # top-k per query
 
     def summary(self) -> dict:
@@ -116,11 +88,6 @@ def evaluate_method(method: Method, ctx: Context, pair: EvalPair, recall_at, kee
         distances=retrieval.distance_histograms(q, db, pair.positives, bins=bins, chunk=ctx.chunk),
         neighbours=retrieval.Neighbours(nn.index[:, :keep], nn.similarity[:, :keep]),
     )
-
-
-def slug(method_name: str) -> str:
-    """A file name for a method, e.g. `cae_efficientnet_lite0_128-128-128_c1`."""
-    return method_name.replace(" ", "_")
 
 
 def write_results(pair: EvalPair, results: list[MethodResult], unavailable: list[Method], folder: str | Path,
@@ -168,46 +135,6 @@ def write_results(pair: EvalPair, results: list[MethodResult], unavailable: list
         Path(tmp).write_text(json.dumps(flat, indent=1))
 
 
-def methods(P) -> tuple[list[Method], list[Method]]:
-    """(available, not available) methods from params: per cached backbone its baselines, then every CAE
-    configuration trained on it; NetVLAD only with a checkpoint (else listed as not available)."""
-    from itertools import product
-
-    from .backbones import output_shape
-    from .cae import encoder_grids, plan_for
-    from .train import TrainConfig
-
-    fp, ep, tp = P.features, P.evaluate, P.train
-    out, missing = [], []
-    for bp in fp.backbones:
-        c, h, w = output_shape(bp.name, fp.height, fp.width)
-        if ep.raw:
-            out.append(Method("raw", bp.name, c * h * w))
-        out += [Method(k, bp.name, c) for k in ep.pooling]
-        out += [Method(k, bp.name, d, config=str(d)) for d in ep.pca_dims for k in ("pca", "pca_whiten")]
-        if bp.name in tp.backbones:
-            for d1, d2, d3, v in product(tp.d1, tp.d2, tp.d3, tp.variants):
-                cfg = TrainConfig(bp.name, d1, d2, d3, v)
-                gh, gw = encoder_grids((h, w), plan_for((h, w), v))[-1]
-                dim = d3 * gh * gw
-                out.append(Method("cae", bp.name, dim, config=cfg.name))
-    vgg = next((b for b in fp.backbones if b.name == "vgg16"), None)
-    if ep.netvlad is None:
-        missing.append(Method("netvlad", "vgg16", NETVLAD_DIM,
-                              missing="a Pitts30k NetVLAD checkpoint (evaluate.netvlad), e.g. OpenIBL's vgg16_netvlad"))
-    elif vgg is None or vgg.weights != ep.netvlad:
-        missing.append(Method("netvlad", "vgg16", NETVLAD_DIM,
-                              missing=f"vgg16 in features.backbones with weights: {ep.netvlad} (NetVLAD's own backbone)"))
-    else:
-        out.append(Method("netvlad", "vgg16", NETVLAD_DIM, config=str(NETVLAD_DIM)))
-    return out, missing
-
-
-def pca_path(folder: str | Path, backbone: str, name: str) -> Path:
-    """Where the baselines stage keeps a fitted PCA: `<folder>/<backbone>/<name>.npz` (name: pca-<dim>)."""
-    return Path(folder) / backbone / f"{name}.npz"
-
-
 def load_context(P, available: list[Method], features_dir, baselines_dir, models_dir, store_names) -> tuple[Context, list[Method]]:
     """Open what the methods need; returns the context and the methods with their actual dimensions (a PCA
     fitted on fewer training maps than asked has as many components as maps)."""
@@ -238,16 +165,3 @@ def load_context(P, available: list[Method], features_dir, baselines_dir, models
             ctx.caes[m.config] = load_model(Path(models_dir) / m.config / LAST, shape)
         out.append(m)
     return ctx, distinct(out)
-
-
-def distinct(methods: list[Method]) -> list[Method]:
-    """The methods without repeats of an earlier one's kind, backbone and actual dimension: PCAs asked for
-    at several dimensions above the number of training maps are all capped to the same descriptor, which is
-    scored (and tabled) once, under the first dimension asked for."""
-    seen, out = set(), []
-    for m in methods:
-        key = (m.kind, m.backbone, m.dim) if m.kind in ("pca", "pca_whiten") else (m.kind, m.backbone, m.config)
-        if key not in seen:
-            seen.add(key)
-            out.append(m)
-    return out

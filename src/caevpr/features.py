@@ -25,7 +25,7 @@ import numpy as np
 import torch
 from torch.utils.data import DataLoader, Dataset
 from torchvision.transforms.v2 import functional as TF
-from tqdm import tqdm
+from .progress import progress
 
 from .backbones import Backbone
 from .images import read_image
@@ -282,7 +282,7 @@ def extract(
         backbone.trunk.to(memory_format=torch.channels_last)
     offset = _data_offset(partial / MAPS)
     row_bytes = int(np.prod(shape)) * np.dtype(DTYPE).itemsize
-    bar = tqdm(total=n, initial=n - sum(len(b) for b in todo), desc=desc or path.name, unit="img")
+    bar = progress(total=n, initial=n - sum(len(b) for b in todo), desc=desc or path.name, unit="img")
     with (partial / MAPS).open("r+b") as fh:
         for idx, rgb in loader:
             maps = compute_maps(backbone, rgb, dev, prec)

@@ -65,19 +65,3 @@ def pr_curve(nn: Neighbours, positives: Sequence[np.ndarray]) -> PRCurve:
     ap = float(average_precision_score(correct, scores))
     share = n_correct / n
     return PRCurve(precision, recall, recall * share, thresholds, ap, ap * share, n, n_correct)
-
-
-@dataclass(frozen=True)
-class DistanceHistograms:
-    """L2 distances between the (normalised) descriptors of all query-database pairs, true and false matches."""
-
-    edges: np.ndarray
-    true_counts: np.ndarray
-    false_counts: np.ndarray
-    true_mean: float
-    false_mean: float
-
-    @property
-    def gap(self) -> float:
-        """Mean false-match distance minus mean true-match distance (the paper: NetVLAD 0.185, OursV 0.323)."""
-        return self.false_mean - self.true_mean

@@ -15,7 +15,7 @@ import matplotlib.pyplot as plt
 import numpy as np
 import pandas as pd
 
-from .evaluate import slug
+from .methods import slug
 from .images import read_image
 
 
@@ -270,28 +270,3 @@ def paper_vs_run(results: dict[str, PairResults], pair_datasets: dict[str, str],
                          "paper": float(cell[metric]), "this run": mine,
                          "difference": None if mine is None else round(mine - float(cell[metric]), 3), "note": why})
     return pd.DataFrame(rows)
-
-
-def write_index(path: str | Path, reports_dir: str | Path = "reports") -> None:
-    """reports/index.html: links to every rendered notebook, table and figure under `reports_dir`."""
-    from .io import atomic_write
-
-    root = Path(reports_dir)
-    sections = {
-        # the report's own notebook is rendered after this runs: listed by name
-        "Rendered stage notebooks": sorted(set(root.glob("[0-9][0-9]_*.html")) | {root / "06_report.html"}),
-        "Tables": sorted((root / "tables").glob("*.md")),
-        "Figures": sorted((root / "figures").glob("*.png")),
-        "Metrics (dvc metrics show)": sorted((root / "metrics").glob("*.json")),
-    }
-    html = ["<!doctype html><meta charset='utf-8'><title>caevpr reports</title>", "<h1>caevpr reports</h1>"]
-    for title, files in sections.items():
-        html.append(f"<h2>{title}</h2><ul>")
-        for f in files:
-            rel = f.relative_to(root).as_posix()
-            other = f" (<a href='{rel[:-3]}.csv'>csv</a>)" if f.suffix == ".md" else (
-                f" (<a href='{rel[:-4]}.pdf'>pdf</a>)" if f.suffix == ".png" else "")
-            html.append(f"<li><a href='{rel}'>{rel}</a>{other}</li>")
-        html.append("</ul>")
-    with atomic_write(path) as tmp:
-        Path(tmp).write_text("\n".join(html) + "\n")

@@ -133,11 +133,25 @@ def top_k(queries: Descriptors, database: Descriptors, k: int, chunk: int = 1024
     return Neighbours(index=np.concatenate(all_idx), similarity=np.concatenate(all_sim))
 
 
+@dataclass(frozen=True)
+class DistanceHistograms:
+    """L2 distances between the (normalised) descriptors of all query-database pairs, true and false matches."""
+
+    edges: np.ndarray
+    true_counts: np.ndarray
+    false_counts: np.ndarray
+    true_mean: float
+    false_mean: float
+
+    @property
+    def gap(self) -> float:
+        """Mean false-match distance minus mean true-match distance (the paper: NetVLAD 0.185, OursV 0.323)."""
+        return self.false_mean - self.true_mean
+
+
 def distance_histograms(queries: Descriptors, database: Descriptors, positives, bins: int = 100, chunk: int = 1024):
     """Histograms over [0, 2] of the L2 distances of all query-database pairs, split into true and false
     matches by `positives` (per query, the correct database rows); chunked like `top_k`."""
-    from .metrics import DistanceHistograms
-
     chunk = block_rows(queries.dim, chunk)
     edges = np.linspace(0.0, 2.0, bins + 1)
     true_counts, false_counts = np.zeros(bins, np.int64), np.zeros(bins, np.int64)

@@ -25,7 +25,7 @@ import pandas as pd
 import torch
 import torch.distributed as dist
 import torch.nn.functional as F
-from tqdm import tqdm
+from .progress import progress as progress_bar
 
 from . import metrics, retrieval
 from .cae import CAE, CAEConfig
@@ -270,7 +270,7 @@ def train(
         order = epoch_order(len(train_set), tp.seed, epoch)
         total, count = 0.0, 0
         batches = range(0, len(order), tp.batch_size)
-        for a in tqdm(batches, desc=f"{cfg.name} epoch {epoch}/{tp.epochs}", leave=False, disable=not ranks.lead):
+        for a in progress_bar(batches, desc=f"{cfg.name} epoch {epoch}/{tp.epochs}", leave=False, disable=not ranks.lead):
             idx = order[a:a + tp.batch_size][ranks.rank::ranks.world]  # this process's share of the global batch
             if len(order[a:a + tp.batch_size]) < ranks.world:
                 continue  # a last batch too small to give every process a sample

@@ -1,0 +1,112 @@
+"""The house: no import circles between modules, notebooks committed clean, and docs whose links resolve."""
+import ast
+import graphlib
+import json
+import re
+from pathlib import Path
+
+import pytest
+
+from conftest import ROOT
+
+PACKAGE = ROOT / "src" / "caevpr"
+DOCS = [ROOT / "README.md", *sorted((ROOT / "docs").rglob("*.md"))]
+
+
+def import_graph() -> dict[str, set[str]]:
+    """module -> the caevpr modules it imports, anywhere in its file (top level or inside a function)."""
+    graph = {}
+    for f in PACKAGE.rglob("*.py"):
+        parts = f.relative_to(PACKAGE).with_suffix("").parts
+        package = list(parts[:-1]) if parts[-1] != "__init__" else list(parts[:-1])
+        deps = set()
+        for node in ast.walk(ast.parse(f.read_text())):
+            if isinstance(node, ast.ImportFrom) and node.level:
+                base = package[:len(package) - (node.level - 1)]
+                if node.module:
+                    deps.add(".".join([*base, node.module]))
+                else:
+                    deps |= {".".join([*base, a.name]) for a in node.names}
+            elif isinstance(node, ast.Import):
+                deps |= {a.name[len("caevpr."):] for a in node.names if a.name.startswith("caevpr.")}
+        graph[".".join(p for p in parts if p != "__init__")] = deps - {""}
+    return graph
+
+
+def test_the_modules_import_each_other_without_circles():
+    graph = import_graph()
+    assert {"methods", "evaluate", "baselines", "metrics", "retrieval"} <= set(graph)
+    try:
+        order = list(graphlib.TopologicalSorter(graph).static_order())
+    except graphlib.CycleError as e:
+        pytest.fail(f"import circle: {' -> '.join(e.args[1])}")
+    # the method registry sits below the stages that use it; the histogram type with the code that fills it
+    assert order.index("methods") < order.index("baselines") < order.index("evaluate")
+    assert "metrics" not in graph["retrieval"]
+
+
+def test_the_import_check_finds_a_circle(tmp_path):
+    graph = {"a": {"b"}, "b": {"a"}}
+    with pytest.raises(graphlib.CycleError):
+        list(graphlib.TopologicalSorter(graph).static_order())
+
+
+NOTEBOOKS = sorted((ROOT / "notebooks").glob("*.ipynb"))
+
+
+@pytest.mark.parametrize("path", NOTEBOOKS, ids=lambda p: p.name)
+def test_stage_notebooks_are_committed_clean_and_start_at_the_repository_root(path):
+    nb = json.loads(path.read_text())
+    code = [c for c in nb["cells"] if c["cell_type"] == "code"]
+    assert all(not c["outputs"] and c.get("execution_count") is None for c in code), "commit notebooks without outputs"
+    assert nb["metadata"]["kernelspec"]["name"] == "caevpr"
+    assert "parameters" in code[0]["metadata"].get("tags", [])
+    first = "".join(code[1]["source"])
+    assert first.startswith("from caevpr import notebook\nnotebook.setup()"), "the first cell after the parameters"
+
+
+LINK = re.compile(r"!?\[[^\]]*\]\(([^)\s]+)(?:\s+\"[^\"]*\")?\)")
+PATH = re.compile(r"(?<![\w./-])((?:bench|src|tests|notebooks|configs|environment|docs)/[\w./-]*[\w/])")
+
+
+def _named_paths(text: str):
+    """Markdown link targets (relative ones) and repository paths named in the text."""
+    for m in LINK.finditer(text):
+        target = m.group(1).split("#")[0]
+        if target and not re.match(r"[a-z]+:", target):
+            yield "link", target
+    for m in PATH.finditer(text):
+        path = m.group(1)
+        if not re.search(r"[<>{}*]", text[m.end():m.end() + 1] + path):
+            yield "path", path
+
+
+@pytest.mark.parametrize("doc", DOCS, ids=lambda p: p.relative_to(ROOT).as_posix())
+def test_every_link_and_named_path_of_the_docs_exists(doc):
+    missing = []
+    for kind, target in _named_paths(doc.read_text()):
+        base = doc.parent if kind == "link" else ROOT
+        if not (base / target).exists():
+            missing.append(f"{kind} {target}")
+    assert not missing, f"{doc.relative_to(ROOT)} names what does not exist: {missing}"
+
+
+def test_the_link_check_catches_a_broken_link_and_a_missing_script():
+    text = "see [the docs](docs/nowhere.md), `bench/nothing.py` and [ok](https://example.org) `src/caevpr/cae.py`"
+    found = list(_named_paths(text))
+    assert ("link", "docs/nowhere.md") in found and ("path", "bench/nothing.py") in found
+    assert ("path", "src/caevpr/cae.py") in found and not any("example.org" in t for _, t in found)
+    assert not (ROOT / "bench/nothing.py").exists() and (ROOT / "src/caevpr/cae.py").exists()
+
+
+def test_the_readme_is_a_front_door():
+    readme = (ROOT / "README.md").read_text()
+    assert len(readme.splitlines()) <= 160
+    for command in ("bash environment/setup.sh && . .venv/bin/activate && dvc repro",
+                    "bash environment/setup.sh && . .venv/bin/activate && python -m pytest"):
+        assert command in readme
+    linked = {t for k, t in _named_paths(readme) if k == "link"}
+    for page in ("datasets.md", "method.md", "evaluation.md", "results.md", "benchmarks.md", "scaling.md", "reliability.md"):
+        assert f"docs/{page}" in linked, page
+        first = (ROOT / "docs" / page).read_text().split("\n\n")[1]
+        assert first.strip(), f"docs/{page} starts with what it answers"
