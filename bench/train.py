@@ -1,5 +1,5 @@
 """CAE training speed: samples/s of one optimisation step at batch 128, fp32 against the fast paths (bf16 autocast,
-and bf16 autocast with channels_last tensors: what training uses).
+and bf16 autocast with channels_last tensors: what training uses where the CPU has native bf16; elsewhere it trains in fp32).
 
 Both run in this process on the same random maps of the VGG16 grid (512x30x40, d1 = d2 = d3 = 128: the
 paper's OursV), after a warm-up step; speed does not depend on the values. Peak RSS is the process's.
@@ -46,7 +46,7 @@ def main() -> int:
     x = torch.randn(args.batch, *args.shape)
     rows = []
     for label, fast, cl in (("fp32", False, False), ("bf16 autocast", True, False),
-                            ("bf16 autocast + channels_last (training's path)", True, True)):
+                            ("bf16 autocast + channels_last (training's path where bf16 is native; else fp32)", True, True)):
         model = CAE(CAEConfig(tuple(args.shape), 128, 128, 128))
         xx = x.contiguous(memory_format=torch.channels_last) if cl else x
         if cl:

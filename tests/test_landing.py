@@ -67,12 +67,13 @@ def test_the_landing_page_shows_what_ran_the_tables_and_the_figures_and_its_link
     t3 = _reports(tmp_path)
     info = landing.RunInfo(dataset="data/demo (synthetic town)", backbones={"efficientnet_lite0": "imagenet"},
                            input_size="480x640", epochs=[15], train_maps=[548], commit="commit abc1234 (2026-12-16)",
-                           machines=landing.machines(tmp_path / "provenance"), made="2026-12-16", note="a smoke test")
+                           machines=landing.machines(tmp_path / "provenance"), made="2026-12-16", note="a smoke test",
+                           precision=["fp32"])
     landing.write(tmp_path / "index.html", info, {"Table 3: results": ("table3_results", t3)}, tmp_path)
     page = (tmp_path / "index.html").read_text()
     parsed = Links()
     parsed.feed(page)
-    for field in ("data/demo (synthetic town)", "efficientnet_lite0 (imagenet)", "480x640", "15 epochs on 548 training maps",
+    for field in ("data/demo (synthetic town)", "efficientnet_lite0 (imagenet)", "480x640", "15 epochs on 548 training maps (fp32)",
                   "commit abc1234", "CPU X, 2 threads; CPU Y, 2 threads", "a smoke test", "Table 3: a caption naming the dataset."):
         assert field in page, field
     assert "<b>0.733" in parsed.cells and "<b>0.500" in parsed.cells and "0.412" in parsed.cells  # bold kept, not raw **

@@ -70,10 +70,10 @@ PATH = re.compile(r"(?<![\w./-])((?:bench|src|tests|notebooks|configs|environmen
 
 
 def _named_paths(text: str):
-    """Markdown link targets (relative ones) and repository paths named in the text."""
+    """Markdown link targets (relative ones, with their #anchor if any) and repository paths named in the text."""
     for m in LINK.finditer(text):
-        target = m.group(1).split("#")[0]
-        if target and not re.match(r"[a-z]+:", target):
+        target = m.group(1)
+        if not re.match(r"[a-z]+:", target) and not target.startswith("#"):
             yield "link", target
     for m in PATH.finditer(text):
         path = m.group(1)
@@ -81,19 +81,29 @@ def _named_paths(text: str):
             yield "path", path
 
 
+def anchors(md: Path) -> set[str]:
+    """The #anchors GitHub gives a Markdown file's headings."""
+    heads = re.findall(r"^#+ (.+)$", md.read_text(), flags=re.M)
+    return {re.sub(r"[^\w\- ]", "", h.strip().lower()).replace(" ", "-") for h in heads}
+
+
 @pytest.mark.parametrize("doc", DOCS, ids=lambda p: p.relative_to(ROOT).as_posix())
 def test_every_link_and_named_path_of_the_docs_exists(doc):
     missing = []
     for kind, target in _named_paths(doc.read_text()):
+        target, _, anchor = target.partition("#")
         base = doc.parent if kind == "link" else ROOT
         if not (base / target).exists():
             missing.append(f"{kind} {target}")
+        elif anchor and target.endswith(".md") and anchor not in anchors(base / target):
+            missing.append(f"anchor {target}#{anchor}")
     assert not missing, f"{doc.relative_to(ROOT)} names what does not exist: {missing}"
 
 
 def test_the_link_check_catches_a_broken_link_and_a_missing_script():
     text = "see [the docs](docs/nowhere.md), `bench/nothing.py` and [ok](https://example.org) `src/caevpr/cae.py`"
     found = list(_named_paths(text))
+    assert anchors(ROOT / "docs/benchmarks.md") >= {"memory", "retrieval-with-fast-path-maps", "the-papers-configuration-in-miniature"}
     assert ("link", "docs/nowhere.md") in found and ("path", "bench/nothing.py") in found
     assert ("path", "src/caevpr/cae.py") in found and not any("example.org" in t for _, t in found)
     assert not (ROOT / "bench/nothing.py").exists() and (ROOT / "src/caevpr/cae.py").exists()

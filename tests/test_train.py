@@ -183,3 +183,12 @@ def test_a_checkpoint_of_older_code_is_not_resumed(tmp_path, capsys, monkeypatch
     monkeypatch.setattr(T, "CODE_VERSION", T.CODE_VERSION + 1)
     _run(tmp_path, "run", _params(epochs=2))
     assert "training from scratch" in capsys.readouterr().out
+
+
+def test_training_uses_bf16_only_where_the_hardware_has_it(monkeypatch):
+    """On a CPU without native bf16, bf16 autocast is emulated (3x slower than fp32): train.fast then means fp32."""
+    cpu, cuda = torch.device("cpu"), torch.device("cuda")
+    monkeypatch.setattr(T, "bf16_supported", lambda: False)
+    assert T.training_precision(True, cpu) == "fp32" and T.training_precision(True, cuda) == "bf16-autocast"
+    monkeypatch.setattr(T, "bf16_supported", lambda: True)
+    assert T.training_precision(True, cpu) == "bf16-autocast" and T.training_precision(False, cpu) == "fp32"

@@ -10,7 +10,7 @@ import html
 import json
 import re
 import subprocess
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from datetime import date
 from pathlib import Path
 
@@ -41,14 +41,16 @@ class RunInfo:
     machines: list[str]
     made: str  # the date the report was made
     note: str = ""  # e.g. that the dataset is the synthetic smoke test
+    precision: list[str] = field(default_factory=list)  # the CAEs' training precision (fp32, bf16-autocast)
 
     def rows(self) -> dict[str, str]:
         return {
             "dataset": self.dataset,
             "backbones (weights)": ", ".join(f"{b} ({w})" for b, w in self.backbones.items()),
             "input": self.input_size,
-            "CAE training": ", ".join(f"{e} epochs" for e in self.epochs) + " on "
-                            + ", ".join(f"{n} training maps" for n in self.train_maps) if self.epochs else "no CAE trained",
+            "CAE training": (", ".join(f"{e} epochs" for e in self.epochs) + " on "
+                             + ", ".join(f"{n} training maps" for n in self.train_maps)
+                             + (f" ({', '.join(self.precision)})" if self.precision else "")) if self.epochs else "no CAE trained",
             "code": self.commit,
             "machine": "; ".join(self.machines) or "unknown",
             "report made": self.made,
@@ -86,7 +88,8 @@ def run_info(P, train_summaries: dict[str, dict], provenance_dir: str | Path = "
         input_size=f"{P.features.height}x{P.features.width}",
         epochs=sorted({int(t["epochs"]) for t in train_summaries.values()}),
         train_maps=sorted({int(t["train_images"]) for t in train_summaries.values()}),
-        commit=commit(), machines=machines(provenance_dir), made=date.today().isoformat(), note=note)
+        commit=commit(), machines=machines(provenance_dir), made=date.today().isoformat(), note=note,
+        precision=sorted({str(t.get("precision", "?")) for t in train_summaries.values()}))
 
 
 def _cell(v) -> str:

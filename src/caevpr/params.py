@@ -218,7 +218,7 @@ class TrainParams(_Section):
     lr: float = Field(gt=0.0, le=1.0)
     seed: int = Field(ge=0)
     eval_every: int = Field(ge=1, description="validation Recall@1/5 every this many epochs")
-    fast: bool = Field(description="bfloat16 autocast for the CAE's forward pass")
+    fast: bool = Field(description="bfloat16 autocast for the CAE's forward pass where the hardware has bf16")
     device: Literal["auto", "cpu", "cuda"] = "auto"
     processes: int = Field(default=1, ge=1, le=1024, description="> 1: DistributedDataParallel in this many processes (torchrun)")
 

@@ -30,7 +30,7 @@ from .progress import progress as progress_bar
 from . import metrics, retrieval
 from .cae import CAE, CAEConfig
 from .data import EvalPair
-from .features import JITTER, FeatureStore
+from .features import JITTER, FeatureStore, bf16_supported
 from .io import atomic_write
 
 STATE, LAST, BEST = "state.pt", "last.pt", "best.pt"
@@ -195,6 +195,13 @@ class Result:
     summary: dict
 
 
+def training_precision(fast: bool, device: torch.device) -> str:
+    """`bf16-autocast` for `train.fast` where the hardware has bf16 (CUDA, or a CPU with AVX512-BF16 or
+    AMX), else `fp32`: on a CPU without either, bf16 autocast is emulated and a training step ran 3x slower
+    than in fp32 (bench/train.py on an Intel Xeon without native bf16)."""
+    return "bf16-autocast" if fast and (device.type == "cuda" or bf16_supported()) else "fp32"
+
+
 def _save(obj, path: Path) -> None:
     with atomic_write(path) as tmp:
         torch.save(obj, tmp)
@@ -218,9 +225,10 @@ def train(
     folder.mkdir(parents=True, exist_ok=True)
     ranks = Ranks.current(getattr(tp, "device", "auto"))
     processes = getattr(tp, "processes", 1)
+    precision = training_precision(tp.fast, ranks.device)
     identity = {
         "code_version": CODE_VERSION, "config": asdict(cfg), "in_shape": list(train_set.shape), "batch_size": tp.batch_size, "lr": tp.lr,
-        "seed": tp.seed, "fast": tp.fast, "train_maps": train_set.fingerprint(), "val_maps": val_set.fingerprint(),
+        "seed": tp.seed, "precision": precision, "train_maps": train_set.fingerprint(), "val_maps": val_set.fingerprint(),
     }
     if processes > 1:
         identity["processes"] = processes  # per-process BatchNorm statistics (on the CPU) change the weights
@@ -263,7 +271,7 @@ def train(
 
     if start == 0 and not history and ranks.lead:
         history.append(evaluate(0, math.nan, 0.0))
-    autocast = dict(device_type=ranks.device.type, dtype=torch.bfloat16, enabled=tp.fast)
+    autocast = dict(device_type=ranks.device.type, dtype=torch.bfloat16, enabled=precision == "bf16-autocast")
     for epoch in range(start + 1, tp.epochs + 1):
         started = time.perf_counter()
         net.train()
@@ -307,7 +315,7 @@ def train(
     evaluated = hist.dropna(subset=["val_r1"])
     summary = {
         "config": cfg.name, "backbone": cfg.backbone, "d1": cfg.d1, "d2": cfg.d2, "d3": cfg.d3, "variant": cfg.variant,
-        "dim": model.dim, "epochs": int(last["epoch"]), "train_images": len(train_set),
+        "dim": model.dim, "epochs": int(last["epoch"]), "train_images": len(train_set), "precision": precision,
         "train_loss": float(last["train_loss"]), "val_loss": float(last["val_loss"]),
         "val_r1": float(evaluated["val_r1"].iloc[-1]), "val_r5": float(evaluated["val_r5"].iloc[-1]),
         "untrained_val_r1": float(evaluated["val_r1"].iloc[0]),
