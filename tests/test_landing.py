@@ -9,6 +9,7 @@ import matplotlib.pyplot as plt
 import nbformat
 import numpy as np
 import pandas as pd
+import pytest
 
 from caevpr import landing, notebook, plots
 
@@ -109,13 +110,15 @@ def test_the_repository_root_is_found_from_the_notebooks_folder(tmp_path):
     (tmp_path / "dvc.yaml").write_text("stages: {}\n")
     (tmp_path / "notebooks").mkdir()
     assert notebook.repository_root(tmp_path / "notebooks") == tmp_path.resolve()
-    assert notebook.repository_root(tmp_path.parent) is None or notebook.repository_root(tmp_path.parent) != tmp_path
+    (tmp_path / "inner" / "notebooks").mkdir(parents=True)
+    (tmp_path / "inner" / "dvc.yaml").write_text("stages: {}\n")
+    assert notebook.repository_root(tmp_path / "inner" / "notebooks") == (tmp_path / "inner").resolve()  # the nearest
 
 
 def test_a_notebook_opened_outside_a_repository_says_so(tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)
-    if notebook.repository_root(tmp_path) is not None:  # tmp inside a repository: nothing to show
-        return
+    if notebook.repository_root(tmp_path) is not None:
+        pytest.skip(f"{tmp_path} lies inside a repository: there is no outside to open the notebook in")
     try:
         notebook.setup()
     except FileNotFoundError as e:

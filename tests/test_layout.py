@@ -13,16 +13,16 @@ PACKAGE = ROOT / "src" / "caevpr"
 DOCS = [ROOT / "README.md", *sorted((ROOT / "docs").rglob("*.md"))]
 
 
-def import_graph() -> dict[str, set[str]]:
+def import_graph(package: Path = PACKAGE) -> dict[str, set[str]]:
     """module -> the caevpr modules it imports, anywhere in its file (top level or inside a function)."""
     graph = {}
-    for f in PACKAGE.rglob("*.py"):
-        parts = f.relative_to(PACKAGE).with_suffix("").parts
-        package = list(parts[:-1]) if parts[-1] != "__init__" else list(parts[:-1])
+    for f in package.rglob("*.py"):
+        parts = f.relative_to(package).with_suffix("").parts
+        here = list(parts[:-1])  # the importing module's package
         deps = set()
         for node in ast.walk(ast.parse(f.read_text())):
             if isinstance(node, ast.ImportFrom) and node.level:
-                base = package[:len(package) - (node.level - 1)]
+                base = here[:len(here) - (node.level - 1)]
                 if node.module:
                     deps.add(".".join([*base, node.module]))
                 else:
@@ -46,7 +46,11 @@ def test_the_modules_import_each_other_without_circles():
 
 
 def test_the_import_check_finds_a_circle(tmp_path):
-    graph = {"a": {"b"}, "b": {"a"}}
+    """A circle closed by an import inside a function (as evaluate <-> baselines was) is found."""
+    (tmp_path / "a.py").write_text("from .b import f\n")
+    (tmp_path / "b.py").write_text("def f():\n    from . import a\n")
+    graph = import_graph(tmp_path)
+    assert graph == {"a": {"b"}, "b": {"a"}}
     with pytest.raises(graphlib.CycleError):
         list(graphlib.TopologicalSorter(graph).static_order())
 
