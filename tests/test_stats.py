@@ -1,0 +1,64 @@
+"""Bootstrap intervals and paired tests against cases with a known answer."""
+import numpy as np
+import pytest
+from scipy.stats import binomtest
+from sklearn.metrics import average_precision_score
+
+from caevpr import stats
+
+
+def test_all_correct_queries_have_a_zero_width_interval_and_half_correct_ones_a_known_width():
+    assert str(stats.mean_interval(np.ones(200))) == "1.000 [1.000, 1.000]"
+    half = stats.mean_interval(np.r_[np.ones(500), np.zeros(500)])
+    assert half.value == 0.5
+    se = np.sqrt(0.25 / 1000)  # the binomial standard error: the interval is about +-1.96 of it
+    assert abs((half.high - half.low) / 2 - 1.96 * se) < 0.004 and 0.5 in half
+
+
+def test_a_tiny_case_by_hand():
+    """Two queries, one right: the resampled Recall@1 is 0, 0.5 or 1 with probabilities 1/4, 1/2, 1/4."""
+    idx = stats.resample_indices(2, resamples=20000)
+    means = np.array([1.0, 0.0])[idx].mean(axis=1)
+    assert abs((means == 0.5).mean() - 0.5) < 0.02 and abs((means == 1).mean() - 0.25) < 0.02
+    iv = stats.mean_interval(np.array([1.0, 0.0]), idx=idx)
+    assert (iv.low, iv.high) == (0.0, 1.0)
+
+
+def test_the_same_seed_gives_the_same_interval():
+    x = np.random.default_rng(1).random(300) > 0.4
+    assert stats.mean_interval(x) == stats.mean_interval(x)
+
+
+def test_average_precision_is_scikit_learns_with_ties_and_in_every_row():
+    rng = np.random.default_rng(2)
+    for _ in range(50):
+        n = int(rng.integers(2, 40))
+        correct = rng.random(n) > 0.5
+        scores = np.round(rng.random(n), 1)  # many ties
+        want = average_precision_score(correct, scores) if correct.any() else 0.0
+        assert stats.average_precision(correct, scores)[0] == pytest.approx(want, abs=1e-12)
+    c, s = rng.random((5, 30)) > 0.5, np.round(rng.random((5, 30)), 1)
+    assert np.allclose(stats.average_precision(c, s), [average_precision_score(ci, si) for ci, si in zip(c, s)])
+
+
+def test_mcnemar_is_scipys_exact_binomial_test():
+    rng = np.random.default_rng(3)
+    for _ in range(30):
+        a, b = rng.random(60) > 0.4, rng.random(60) > 0.6
+        n01, n10, p = stats.mcnemar_exact(a, b)
+        assert (n01, n10) == ((a & ~b).sum(), (~a & b).sum())
+        assert p == pytest.approx(binomtest(n01, n01 + n10, 0.5).pvalue if n01 + n10 else 1.0)
+    assert stats.mcnemar_exact(np.ones(5, bool), np.ones(5, bool))[2] == 1.0
+
+
+def test_a_clearly_better_method_is_significant_and_a_copy_is_not():
+    rng = np.random.default_rng(4)
+    truth = rng.random(400)
+    good = (truth > 0.2, truth + rng.normal(0, 0.1, 400))
+    bad = (truth > 0.6, rng.random(400))
+    c = stats.compare(*good, *bad)
+    assert c.mcnemar_p < 1e-6 and c.ap_difference.low > 0 and c.ap_p < 0.01
+    same = stats.compare(*good, *good)
+    assert same.mcnemar_p == 1.0 and same.ap_difference.value == 0 and same.ap_p == 1.0
+    with pytest.raises(ValueError, match="same queries"):
+        stats.compare(good[0][:10], good[1][:10], *bad)
