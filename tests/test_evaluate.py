@@ -72,11 +72,19 @@ def test_evaluation_and_report_from_saved_results(tmp_path):
     assert (tmp_path / "plots" / pair.name / "distances" / "gem_synthetic__false.csv").is_file()
     flat = json.loads((tmp_path / "metrics.json").read_text())
     assert flat["raw synthetic"]["R@1"] == pytest.approx(round(raw.recall[1], 4))
+    for r in results:  # every R@N and AP with its 95% interval over queries, the same AP as the PR curve's
+        assert r.intervals["AP"].value == pytest.approx(r.pr.ap) and r.intervals["R@1"].value == r.recall[1]
+        assert all(iv.low <= iv.value <= iv.high for iv in r.intervals.values())
+        assert {"R@1 low", "R@1 high", "AP low", "AP high"} <= set(flat[r.method.name])
 
     loaded = RP.load(tmp_path / "eval", tmp_path / "plots", [pair.name])
     assert loaded[pair.name].distances.groupby("method")["true"].sum()["raw synthetic"] == raw.distances.true_counts.sum()
     t3, t3_md = RP.table3(loaded)
-    assert list(t3.columns) == ["Dataset", "Method", "AP", "R@1", "R@5", "R@10", "note"] and len(t3) == 5
+    bounds = [f"{c} {b}" for c in ("AP", "R@1", "R@5", "R@10") for b in ("low", "high")]
+    assert list(t3.columns) == ["Dataset", "Method", "AP", "R@1", "R@5", "R@10", *bounds, "note"] and len(t3) == 5
+    assert list(t3_md.columns) == ["Dataset", "Method", "AP", "R@1", "R@5", "R@10", "note"]
+    iv = raw.intervals["R@1"]
+    assert t3_md["R@1"].iloc[0].replace("*", "") == f"{iv.value:.3f} [{iv.low:.3f}, {iv.high:.3f}]"
     assert t3["note"].iloc[-1] == "not available: needs a checkpoint" and t3["AP"].isna().iloc[-1]
     best = t3["R@1"].max()
     assert any(f"**{best:.3f}**" in v for v in t3_md["R@1"])

@@ -14,7 +14,7 @@ import numpy as np
 import pandas as pd
 import torch
 
-from . import baselines, metrics, retrieval
+from . import baselines, metrics, retrieval, stats
 from .data import EvalPair
 from .features import FeatureStore
 from .io import atomic_dir, atomic_write
@@ -67,6 +67,7 @@ class MethodResult:
     pr: metrics.PRCurve
     distances: retrieval.DistanceHistograms
     neighbours: retrieval.Neighbours  # top-k per query
+    intervals: dict[str, stats.Interval] = field(default_factory=dict)  # "R@1", "AP": 95% bootstrap over queries
 
     def summary(self) -> dict:
         out = {"label": self.method.label, "dim": self.method.dim, "AP": self.pr.ap,
@@ -75,6 +76,8 @@ class MethodResult:
         out["R@100%P"] = self.pr.recall_at_full_precision()
         out["R@100%P (recall of queries)"] = self.pr.recall_at_full_precision(of_queries=True)
         out["distance gap"] = self.distances.gap
+        for k, iv in self.intervals.items():  # flat floats, so that dvc metrics show lists them too
+            out[f"{k} low"], out[f"{k} high"] = iv.low, iv.high
         return out
 
 
@@ -82,12 +85,25 @@ def evaluate_method(method: Method, ctx: Context, pair: EvalPair, recall_at, kee
     db, q = descriptors(method, ctx, pair.database), descriptors(method, ctx, pair.query)
     nn = retrieval.top_k(q, db, max(max(recall_at), keep), chunk=ctx.chunk)
     return MethodResult(
+        intervals=query_intervals(nn, pair.positives, recall_at),
         method=method,
         recall=metrics.recall_at_n(nn, pair.positives, recall_at),
         pr=metrics.pr_curve(nn, pair.positives),
         distances=retrieval.distance_histograms(q, db, pair.positives, bins=bins, chunk=ctx.chunk),
         neighbours=retrieval.Neighbours(nn.index[:, :keep], nn.similarity[:, :keep]),
     )
+
+
+def query_intervals(nn: retrieval.Neighbours, positives, recall_at) -> dict[str, stats.Interval]:
+    """95% bootstrap intervals over the pair's queries of every Recall@N and of AP (fixed seed, the same
+    resamples for every method of the pair, so their intervals are comparable)."""
+    hit = metrics.correct_matrix(nn, positives)
+    if not len(hit):
+        return {}
+    idx = stats.resample_indices(len(hit))
+    out = {f"R@{n}": stats.mean_interval(hit[:, :n].any(axis=1), idx=idx) for n in recall_at}
+    out["AP"] = stats.ap_interval(hit[:, 0], nn.similarity[:, 0], idx=idx)
+    return out
 
 
 def write_results(pair: EvalPair, results: list[MethodResult], unavailable: list[Method], folder: str | Path,

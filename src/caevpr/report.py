@@ -62,13 +62,19 @@ def scores(results: dict[str, PairResults]) -> pd.DataFrame:
 
 
 def _bold_best(df: pd.DataFrame, group: str, cols: list[str]) -> pd.DataFrame:
+    """The values as text to 3 decimals, the best of each group in bold, and each value's 95% interval
+    (`<col> low`, `<col> high` columns, when present) after it: `0.420 [0.394, 0.446]`."""
     shown = df.copy()
     for c in cols:
         shown[c] = shown[c].map(lambda v: f"{v:.3f}")
         best = df.groupby(group)[c].transform("max")
         hit = np.isclose(df[c], best) & df[c].notna()
         shown.loc[hit, c] = "**" + shown.loc[hit, c] + "**"
-    return shown
+        if f"{c} low" in df:
+            ok = df[f"{c} low"].notna()
+            shown.loc[ok, c] += " [" + df.loc[ok, f"{c} low"].map("{:.3f}".format) + ", " \
+                + df.loc[ok, f"{c} high"].map("{:.3f}".format) + "]"
+    return shown.drop(columns=[x for x in shown if x.endswith((" low", " high"))])
 
 
 def table3(results: dict[str, PairResults], methods: list[str] | None = None) -> tuple[pd.DataFrame, pd.DataFrame]:
@@ -79,7 +85,8 @@ def table3(results: dict[str, PairResults], methods: list[str] | None = None) ->
     if methods is not None:
         s = s[s["method"].isin(methods)]
     cols = ["AP", "R@1", "R@5", "R@10"]
-    t = s[["Dataset", "label", *cols]].rename(columns={"label": "Method"}).assign(note="")
+    bounds = [f"{c} {b}" for c in cols for b in ("low", "high") if f"{c} {b}" in s]
+    t = s[["Dataset", "label", *cols, *bounds]].rename(columns={"label": "Method"}).assign(note="")
     missing = [{"Dataset": r.label, "Method": m, **{c: np.nan for c in cols}, "note": why}
                for r in results.values() for m, why in r.summary.get("not available", {}).items()]
     t = pd.concat([t, pd.DataFrame(missing)], ignore_index=True) if missing else t.reset_index(drop=True)
