@@ -62,3 +62,28 @@ def test_a_clearly_better_method_is_significant_and_a_copy_is_not():
     assert same.mcnemar_p == 1.0 and same.ap_difference.value == 0 and same.ap_p == 1.0
     with pytest.raises(ValueError, match="same queries"):
         stats.compare(good[0][:10], good[1][:10], *bad)
+
+
+def test_the_reports_comparisons_read_the_saved_top1_decisions():
+    import pandas as pd
+
+    from caevpr import report
+
+    rng = np.random.default_rng(5)
+    n = 80
+    rows = []
+    truth = rng.random(n)
+    for method, correct, sim in (("cae b 4-4-4_c1", truth > 0.1, truth), ("raw b", truth > 0.7, rng.random(n)),
+                                 ("pca_whiten b 4", truth > 0.5, rng.random(n))):
+        for q in range(n):
+            rows += [{"method": method, "query": f"q{q}", "rank": 1, "database": "d", "similarity": sim[q], "correct": correct[q]},
+                     {"method": method, "query": f"q{q}", "rank": 2, "database": "e", "similarity": -1.0, "correct": False}]
+    summary = {"label": "dbA vs. qB", "queries": n, "methods": {
+        "cae b 4-4-4_c1": {"label": "OursE 4-4-4 c1 (4-d)", "AP": 0.9}, "raw b": {"label": "b raw", "AP": 0.3},
+        "pca_whiten b 4": {"label": "b PCA-whitened (4-d)", "AP": 0.5}}}
+    r = report.PairResults("a__b", summary, pd.DataFrame(), pd.DataFrame(), pd.DataFrame(rows))
+    t = report.comparisons({"a__b": r})
+    assert list(t["B"]) == ["b raw", "b PCA-whitened (4-d)"]
+    raw = t.iloc[0]
+    assert raw["A right, B wrong"] == ((truth > 0.1) & ~(truth > 0.7)).sum() and raw["B right, A wrong"] == 0
+    assert raw["R@1 McNemar p"] < 1e-6 and raw["AP diff low"] > 0

@@ -277,3 +277,35 @@ def paper_vs_run(results: dict[str, PairResults], pair_datasets: dict[str, str],
                          "paper": float(cell[metric]), "this run": mine,
                          "difference": None if mine is None else round(mine - float(cell[metric]), 3), "note": why})
     return pd.DataFrame(rows)
+
+
+def top1(r: PairResults, method: str) -> tuple[np.ndarray, np.ndarray]:
+    """A method's top-1 decision per query of a pair (correct?, cosine similarity), in query order, from the
+    saved retrievals (similarities are saved to 6 significant digits)."""
+    t = r.retrievals[(r.retrievals["method"] == method) & (r.retrievals["rank"] == 1)]
+    return t["correct"].to_numpy(bool), t["similarity"].to_numpy(np.float64)
+
+
+def comparisons(results: dict[str, PairResults]) -> pd.DataFrame:
+    """Paired tests on the same queries, per pair: every CAE against the raw map of its backbone, against
+    NetVLAD, and against the best PCA-whitening (by AP) of its backbone. R@1: exact McNemar on per-query
+    top-1 correctness; AP: paired bootstrap of the difference (95% interval and two-sided p)."""
+    from . import stats
+
+    rows = []
+    for r in results.values():
+        methods = list(r.summary["methods"])
+        info = r.summary["methods"]
+        for cae in (m for m in methods if m.startswith("cae ")):
+            backbone = cae.split(" ")[1]
+            rivals = [m for m in methods if m == f"raw {backbone}" or m.startswith("netvlad ")]
+            pcas = [m for m in methods if m.startswith(f"pca_whiten {backbone} ")]
+            if pcas:
+                rivals.append(max(pcas, key=lambda m: info[m]["AP"]))
+            for other in rivals:
+                c = stats.compare(*top1(r, cae), *top1(r, other))
+                rows.append({"Dataset": r.label, "A": info[cae]["label"], "B": info[other]["label"],
+                             "queries": int(r.summary["queries"]), "A right, B wrong": c.a_only, "B right, A wrong": c.b_only,
+                             "R@1 McNemar p": c.mcnemar_p, "AP(A) - AP(B)": c.ap_difference.value,
+                             "AP diff low": c.ap_difference.low, "AP diff high": c.ap_difference.high, "AP p": c.ap_p})
+    return pd.DataFrame(rows)
