@@ -87,3 +87,21 @@ def test_the_reports_comparisons_read_the_saved_top1_decisions():
     raw = t.iloc[0]
     assert raw["A right, B wrong"] == ((truth > 0.1) & ~(truth > 0.7)).sum() and raw["B right, A wrong"] == 0
     assert raw["R@1 McNemar p"] < 1e-6 and raw["AP diff low"] > 0
+
+
+def test_paper_vs_run_says_whether_the_papers_value_lies_in_the_runs_interval():
+    import pandas as pd
+
+    from caevpr import report
+
+    m = {"label": "vgg16 raw (614400-d)", "dim": 614400}
+    for k, (v, lo, hi) in {"AP": (0.75, 0.70, 0.80), "R@1": (0.60, 0.55, 0.65), "R@5": (0.8, 0.7, 0.9),
+                           "R@10": (0.9, 0.85, 0.95)}.items():
+        m.update({k: v, f"{k} low": lo, f"{k} high": hi})
+    r = report.PairResults("summer__winter", {"label": "dbSummer vs. qWinter", "methods": {"raw vgg16": m}},
+                           pd.DataFrame(), pd.DataFrame(), pd.DataFrame())
+    vs = report.paper_vs_run({"summer__winter": r}, {"summer__winter": "Nordland"}, {"vgg16": "imagenet"})
+    row = vs[(vs["method"] == "VGG16")].set_index("metric")
+    assert row.loc["R@1", "paper"] == 0.634 and row.loc["R@1", "paper inside the run's interval"]  # in [0.55, 0.65]
+    assert row.loc["AP", "paper"] == 0.815 and not row.loc["AP", "paper inside the run's interval"]  # above 0.80
+    assert vs[vs["method"] == "NetVLAD"]["paper inside the run's interval"].isna().all()  # no counterpart, no verdict

@@ -273,8 +273,12 @@ def paper_vs_run(results: dict[str, PairResults], pair_datasets: dict[str, str],
                     why += f"; {int(found['dim'])}-d at this run's input size, 4096-d at the paper's 480x640"
         for metric in ("AP", "R@1", "R@5", "R@10"):
             mine = None if found is None else round(float(found[metric]), 3)
+            low, high = (None, None) if found is None or pd.isna(found.get(f"{metric} low")) else (
+                round(float(found[f"{metric} low"]), 3), round(float(found[f"{metric} high"]), 3))
+            inside = None if low is None else bool(low <= float(cell[metric]) <= high)
             rows.append({"dataset": cell["dataset"], "method": cell["method"], "metric": metric,
-                         "paper": float(cell[metric]), "this run": mine,
+                         "paper": float(cell[metric]), "this run": mine, "run 95% low": low, "run 95% high": high,
+                         "paper inside the run's interval": inside,
                          "difference": None if mine is None else round(mine - float(cell[metric]), 3), "note": why})
     return pd.DataFrame(rows)
 
