@@ -101,7 +101,7 @@ def test_paper_vs_run_says_whether_the_papers_value_lies_in_the_runs_interval():
     r = report.PairResults("summer__winter", {"label": "dbSummer vs. qWinter", "methods": {"raw vgg16": m}},
                            pd.DataFrame(), pd.DataFrame(), pd.DataFrame())
     vs = report.paper_vs_run({"summer__winter": r}, {"summer__winter": "Nordland"}, {"vgg16": "imagenet"})
-    row = vs[(vs["method"] == "VGG16")].set_index("metric")
+    row = vs[(vs["method"] == "VGG16") & (vs["dataset"] == "Nordland")].set_index("metric")
     assert row.loc["R@1", "paper"] == 0.634 and row.loc["R@1", "paper inside the run's interval"]  # in [0.55, 0.65]
     assert row.loc["AP", "paper"] == 0.815 and not row.loc["AP", "paper inside the run's interval"]  # above 0.80
     assert vs[vs["method"] == "NetVLAD"]["paper inside the run's interval"].isna().all()  # no counterpart, no verdict
