@@ -92,7 +92,10 @@ def test_evaluation_and_report_from_saved_results(tmp_path):
     t2 = RP.table2(loaded, pair.name)
     assert t2[["d1", "d2", "d3", "variant"]].iloc[0].tolist() == [4, 4, 4, "c1"]
     matplotlib.use("Agg", force=True)  # tests only: notebooks keep their inline backend
-    for fig in (RP.figure5(loaded, "t"), RP.figure6(loaded, [m.name for m in methods], "t"),
+    fig5 = RP.figure5(loaded, "t")
+    bars = [c for c in fig5.axes[0].containers if type(c).__name__ == "ErrorbarContainer"]
+    assert len(bars) == 1  # the CAE's AP with its 95% interval
+    for fig in (fig5, RP.figure6(loaded, [m.name for m in methods], "t"),
                 RP.figure7(loaded, [m.name for m in methods], "t")):
         assert fig.axes
     # the paper's cells: none has a counterpart unless a pair is declared to be one of the paper's datasets

@@ -118,7 +118,8 @@ def table2(results: dict[str, PairResults], pair: str) -> pd.DataFrame:
 
 
 def figure5(results: dict[str, PairResults], title: str) -> plt.Figure:
-    """AP against descriptor dimension: one line per backbone's CAE sweep, baselines as flat lines."""
+    """AP against descriptor dimension: one line per backbone's CAE sweep with 95% intervals over queries as
+    error bars (when saved), baselines as flat lines."""
     s = scores(results)
     flat = list(dict.fromkeys(s.loc[~s["method"].str.startswith("cae "), "method"]))
     colour = {m: plt.cm.tab20(i % 20) for i, m in enumerate(flat)}  # the same baseline: the same colour everywhere
@@ -130,7 +131,12 @@ def figure5(results: dict[str, PairResults], title: str) -> plt.Figure:
         cae["variant"] = cae["method"].str.rsplit("_", n=1).str[1]
         for (b, v), g in cae.groupby(["backbone", "variant"]):
             g = g.sort_values("dim")
-            ax.plot(g["dim"], g["AP"], marker="o", label=f"{g['label'].iloc[0].split(' ')[0]} {v} ({b})")
+            label = f"{g['label'].iloc[0].split(' ')[0]} {v} ({b})"
+            if "AP low" in g and g["AP low"].notna().all():
+                err = np.vstack([g["AP"] - g["AP low"], g["AP high"] - g["AP"]]).clip(min=0)
+                ax.errorbar(g["dim"], g["AP"], yerr=err, marker="o", capsize=3, label=label)
+            else:
+                ax.plot(g["dim"], g["AP"], marker="o", label=label)
         for _, row in here[~here["method"].str.startswith("cae ")].iterrows():
             ax.axhline(row["AP"], ls="--", lw=0.9, c=colour[row["method"]], label=row["label"])
         ax.set_xscale("log", base=2)
