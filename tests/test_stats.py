@@ -105,3 +105,38 @@ def test_paper_vs_run_says_whether_the_papers_value_lies_in_the_runs_interval():
     assert row.loc["R@1", "paper"] == 0.634 and row.loc["R@1", "paper inside the run's interval"]  # in [0.55, 0.65]
     assert row.loc["AP", "paper"] == 0.815 and not row.loc["AP", "paper inside the run's interval"]  # above 0.80
     assert vs[vs["method"] == "NetVLAD"]["paper inside the run's interval"].isna().all()  # no counterpart, no verdict
+
+
+def _scores(rows):
+    import pandas as pd
+
+    cols = ["pair", "method", "label", "dim", "AP", "AP low", "R@1", "R@100%P", "distance gap"]
+    return pd.DataFrame([dict(zip(cols, r)) for r in rows])
+
+
+def test_the_claims_table_gives_each_claim_a_verdict_from_the_saved_results():
+    import pandas as pd
+
+    from caevpr import claims
+
+    scores = _scores([
+        ("a", "raw b", "b raw", 100, 0.40, 0.35, 0.30, 0.05, 0.10),
+        ("a", "cae b 8-8-16_c1", "OursE 8-8-16 c1 (1024-d)", 1024, 0.58, 0.50, 0.50, 0.20, 0.30),
+        ("a", "cae b 8-8-64_c1", "OursE 8-8-64 c1 (4096-d)", 4096, 0.60, 0.55, 0.52, 0.25, 0.32),
+    ])
+    comps = pd.DataFrame([{"Dataset": "dbA vs. qB", "A": "OursE 8-8-64 c1 (4096-d)", "B": "b raw", "A right, B wrong": 40,
+                           "B right, A wrong": 5, "R@1 McNemar p": 1e-6, "AP(A) - AP(B)": 0.2, "AP p": 0.001}])
+    t = claims.check(scores, comps, claims.stand_in(["b"], {})).set_index("claim")
+    v = t["verdict"]
+    assert v["The CAE beats its backbone's raw conv5 map in R@1 and AP on every pair"] == "holds"
+    assert v["The CAE beats NetVLAD on most pairs"] == "cannot be tested here"
+    assert v["A 1024-d CAE is nearly as good as the 4096-d one (Figure 5)"] == "holds"  # 0.58 >= 0.55
+    assert v["The c1 encoder beats c2 (Table 2)"] == "cannot be tested here"
+    assert v["The CAE has a higher recall at 100% precision than the baselines (Figure 7)"] == "holds"
+    assert v["True and false matches are further apart in L2 distance than with the raw map (Figure 6)"] == "holds"
+    assert t["evidence"].str.contains("stand-in backbone b").all()
+    # not significant, then worse
+    comps.loc[0, ["R@1 McNemar p", "AP p"]] = 0.3
+    assert claims.check(scores, comps).iloc[0]["verdict"] == "not significant at 0.05"
+    comps.loc[0, ["A right, B wrong", "B right, A wrong", "AP(A) - AP(B)"]] = [5, 40, -0.2]
+    assert claims.check(scores, comps).iloc[0]["verdict"] == "does not hold"

@@ -1,0 +1,123 @@
+"""The paper's claims, each checked against this run's saved results with a verdict.
+
+Verdicts: "holds", "does not hold", "not significant at 0.05" (the direction agrees but the paired test cannot
+tell it from chance), or "cannot be tested here" with the reason. Every row names what it compared; where the
+run uses a stand-in backbone or dataset, the row says so.
+"""
+from __future__ import annotations
+
+import pandas as pd
+
+ALPHA = 0.05
+PAPER_BACKBONES = ("alexnet", "alexnet_matconvnet", "vgg16")
+
+
+def _verdict(better: list[bool], significant: list[bool], everywhere: bool = True) -> str:
+    """'holds' when A is better and significantly so on every pair (or on most, `everywhere=False`)."""
+    n = len(better)
+    need = n if everywhere else n // 2 + 1
+    if sum(b and s for b, s in zip(better, significant)) >= need:
+        return "holds"
+    if sum(better) >= need:
+        return f"not significant at {ALPHA}"
+    return "does not hold"
+
+
+def _largest_caes(scores: pd.DataFrame) -> pd.DataFrame:
+    cae = scores[scores["method"].str.startswith("cae ")]
+    return cae.loc[cae.groupby(["pair", cae["method"].str.split(" ").str[1]])["dim"].idxmax()]
+
+
+def check(scores: pd.DataFrame, comparisons: pd.DataFrame, stand_in: str = "") -> pd.DataFrame:
+    """One row per claim. `scores`: report.scores (one row per pair and method); `comparisons`:
+    report.comparisons (paired tests); `stand_in`: what of the run is not the paper's (appended to every row)."""
+    rows = []
+
+    def add(claim, evidence, verdict):
+        rows.append({"claim": claim, "evidence": evidence + (f" ({stand_in})" if stand_in else ""), "verdict": verdict})
+
+    big = _largest_caes(scores)
+    # 1. the CAE beats its backbone's raw map in R@1 and AP on every pair
+    vs_raw = comparisons[comparisons["B"].str.contains(" raw")]
+    vs_raw = vs_raw[vs_raw["A"].isin(big["label"])]
+    if vs_raw.empty:
+        add("The CAE beats its backbone's raw conv5 map in R@1 and AP on every pair", "no CAE and raw map to compare",
+            "cannot be tested here")
+    else:
+        r1 = [(a > b, p < ALPHA) for a, b, p in zip(vs_raw["A right, B wrong"], vs_raw["B right, A wrong"], vs_raw["R@1 McNemar p"])]
+        ap = [(d > 0, p < ALPHA) for d, p in zip(vs_raw["AP(A) - AP(B)"], vs_raw["AP p"])]
+        verdicts = {_verdict(*zip(*r1)), _verdict(*zip(*ap))}
+        verdict = "holds" if verdicts == {"holds"} else ("does not hold" if "does not hold" in verdicts else f"not significant at {ALPHA}")
+        ev = "; ".join(f"{d}: R@1 +{a}/-{b} queries (McNemar p={p:.3g}), AP {x:+.3f} (p={q:.3g})" for d, a, b, p, x, q in zip(
+            vs_raw["Dataset"], vs_raw["A right, B wrong"], vs_raw["B right, A wrong"], vs_raw["R@1 McNemar p"],
+            vs_raw["AP(A) - AP(B)"], vs_raw["AP p"]))
+        add("The CAE beats its backbone's raw conv5 map in R@1 and AP on every pair", ev, verdict)
+    # 2. the CAE beats NetVLAD on most pairs
+    vs_nv = comparisons[comparisons["B"].str.contains("NetVLAD")]
+    if vs_nv.empty:
+        add("The CAE beats NetVLAD on most pairs", "NetVLAD was not evaluated (it needs a Pitts30k checkpoint)",
+            "cannot be tested here")
+    else:
+        ok = [(a > b, p < ALPHA) for a, b, p in zip(vs_nv["A right, B wrong"], vs_nv["B right, A wrong"], vs_nv["R@1 McNemar p"])]
+        add("The CAE beats NetVLAD on most pairs", f"R@1 better on {sum(b for b, _ in ok)} of {len(ok)} pairs, "
+            f"significantly on {sum(b and s for b, s in ok)}", _verdict(*zip(*ok), everywhere=False))
+    # 3. a 1024-d CAE is nearly as good as the 4096-d one (Figure 5): within the 4096-d one's interval
+    cae = scores[scores["method"].str.startswith("cae ") & scores["method"].str.endswith("_c1")]
+    pairs_1024 = []
+    for pair, g in cae.groupby("pair"):
+        small, large = g[g["dim"] == 1024], g[g["dim"] == 4096]
+        if len(small) and len(large) and "AP low" in g:
+            s, l = small.iloc[0], large.iloc[0]
+            pairs_1024.append((pair, s["AP"], l["AP"], s["AP"] >= l["AP low"]))
+    if not pairs_1024:
+        add("A 1024-d CAE is nearly as good as the 4096-d one (Figure 5)", "this run has no 1024-d and 4096-d c1 CAEs of one backbone",
+            "cannot be tested here")
+    else:
+        add("A 1024-d CAE is nearly as good as the 4096-d one (Figure 5)",
+            "; ".join(f"{p}: AP {a:.3f} against {b:.3f}" for p, a, b, _ in pairs_1024) + " (nearly: within the 4096-d AP's 95% interval)",
+            "holds" if all(x for *_, x in pairs_1024) else "does not hold")
+    # 4. the CAE has a higher recall at 100% precision than the baselines (Figure 7)
+    if big.empty:
+        add("The CAE has a higher recall at 100% precision than the baselines (Figure 7)", "no CAE", "cannot be tested here")
+    else:
+        wins, total = 0, 0
+        for _, c in big.iterrows():
+            base = scores[(scores["pair"] == c["pair"]) & ~scores["method"].str.startswith("cae ")]
+            wins += int((c["R@100%P"] > base["R@100%P"]).all())
+            total += 1
+        add("The CAE has a higher recall at 100% precision than the baselines (Figure 7)",
+            f"higher than every baseline on {wins} of {total} pairs (no interval: a single threshold)",
+            "holds" if wins == total else "does not hold")
+    # 5. c1 beats c2 (Table 2)
+    cae_c2 = scores[scores["method"].str.startswith("cae ") & scores["method"].str.contains("_c2")]
+    if cae_c2.empty:
+        add("The c1 encoder beats c2 (Table 2)", "no c2 configuration in this run (train.variants)", "cannot be tested here")
+    else:
+        c1 = scores[scores["method"].str.startswith("cae ") & scores["method"].str.endswith("_c1")]
+        add("The c1 encoder beats c2 (Table 2)", f"best R@1 c1 {c1['R@1'].max():.3f}, c2 {cae_c2['R@1'].max():.3f}",
+            "holds" if c1["R@1"].max() > cae_c2["R@1"].max() else "does not hold")
+    # 6. true and false matches lie further apart than with the raw map (Figure 6)
+    gaps = []
+    for _, c in big.iterrows():
+        raw = scores[(scores["pair"] == c["pair"]) & (scores["method"] == f"raw {c['method'].split(' ')[1]}")]
+        if len(raw):
+            gaps.append((c["pair"], c["distance gap"], raw["distance gap"].iloc[0]))
+    if not gaps:
+        add("True and false matches are further apart in L2 distance than with the raw map (Figure 6)", "no CAE and raw map",
+            "cannot be tested here")
+    else:
+        add("True and false matches are further apart in L2 distance than with the raw map (Figure 6)",
+            "; ".join(f"{p}: gap {a:.3f} against {b:.3f}" for p, a, b in gaps),
+            "holds" if all(a > b for _, a, b in gaps) else "does not hold")
+    return pd.DataFrame(rows)
+
+
+def stand_in(backbones: list[str], paper_datasets: dict) -> str:
+    """What of a run is not the paper's: backbones other than AlexNet/VGG16, pairs that are none of its datasets."""
+    notes = []
+    other = [b for b in backbones if b not in PAPER_BACKBONES]
+    if other:
+        notes.append(f"stand-in backbone {', '.join(other)}, not the paper's AlexNet/VGG16")
+    if not paper_datasets:
+        notes.append("no pair is one of the paper's datasets")
+    return "; ".join(notes)
