@@ -163,8 +163,14 @@ stages:
       - src/caevpr/io.py
       - data/split
       - data/features
-    params:
+    params:                       # the PCA dimensions: evaluate.pca_dims and, with equal_dim, every CAE's
       - evaluate.pca_dims
+      - evaluate.equal_dim
+      - features.height
+      - features.width
+      - train.backbones
+      - train.d3
+      - train.variants
     outs:
       - data/baselines
       - reports/04_baselines.ipynb:

@@ -136,3 +136,16 @@ def test_pcas_capped_to_the_same_dimension_are_scored_once():
     assert [(m.kind, m.config, m.dim) for m in kept] == [("raw", "", 9), ("pca", "256", 200), ("pca_whiten", "256", 200),
                                                          ("cae", "a", 8), ("cae", "b", 8)]
     assert len(MT.distinct(asked)) == 6  # uncapped, every dimension is its own descriptor
+
+
+def test_equal_dimension_baselines_fit_pca_at_every_trained_caes_size():
+    from caevpr import params
+
+    P = params.load("params.yaml")
+    dims = MT.pca_dimensions(P, "efficientnet_lite0")
+    cae_dims = {m.dim for m in MT.cae_methods(P, "efficientnet_lite0")}
+    assert cae_dims == {1024, 4096} and cae_dims <= set(dims) and set(P.evaluate.pca_dims) <= set(dims)
+    listed = {(m.kind, m.dim) for m in MT.listed(P)[0]}
+    assert {("pca", 4096), ("pca_whiten", 4096), ("pca_whiten", 1024)} <= listed
+    off = P.model_copy(update={"evaluate": P.evaluate.model_copy(update={"equal_dim": False})})
+    assert MT.pca_dimensions(off, "efficientnet_lite0") == P.evaluate.pca_dims

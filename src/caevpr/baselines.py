@@ -15,7 +15,7 @@ import torch
 from sklearn.decomposition import IncrementalPCA
 
 from .io import atomic_write
-from .methods import NETVLAD_DIM, listed, pca_path
+from .methods import NETVLAD_DIM, listed, pca_dimensions, pca_path
 from .retrieval import l2_normalise
 
 POOLINGS = ("gem", "max", "avg")
@@ -102,7 +102,7 @@ def fit_all(P, split, features_dir: str | Path, out: str | Path) -> "pd.DataFram
     for bp in P.features.backbones:
         stores = open_stores(features_dir, bp, P.features, list(split.used()))
         maps = region_set(split, stores, "train")
-        fits = [(dim, f"pca-{dim}", None) for dim in P.evaluate.pca_dims]
+        fits = [(dim, f"pca-{dim}", None) for dim in pca_dimensions(P, bp.name)]
         if with_netvlad and bp.name == "vgg16":
             from .netvlad import load_netvlad
 

@@ -39,29 +39,49 @@ class Method:
         return f"{self.backbone} {names[self.kind]} ({self.dim}-d)" if self.dim else f"{self.backbone} {names[self.kind]}"
 
 
-def listed(P) -> tuple[list[Method], list[Method]]:
-    """(available, not available) methods from params: per cached backbone its baselines, then every CAE
-    configuration trained on it; NetVLAD only with a checkpoint (else listed as not available)."""
+def cae_methods(P, backbone: str) -> list[Method]:
+    """Every CAE configuration of `train` on `backbone`, with its descriptor dimension at the input size."""
     from itertools import product
 
     from .backbones import output_shape
     from .cae import encoder_grids, plan_for
     from .train import TrainConfig
 
-    fp, ep, tp = P.features, P.evaluate, P.train
+    tp = P.train
+    if backbone not in tp.backbones:
+        return []
+    _, h, w = output_shape(backbone, P.features.height, P.features.width)
+    out = []
+    for d1, d2, d3, v in product(tp.d1, tp.d2, tp.d3, tp.variants):
+        gh, gw = encoder_grids((h, w), plan_for((h, w), v))[-1]
+        out.append(Method("cae", backbone, d3 * gh * gw, config=TrainConfig(backbone, d1, d2, d3, v).name))
+    return out
+
+
+def pca_dimensions(P, backbone: str) -> list[int]:
+    """The PCA dimensions fitted for `backbone`: `evaluate.pca_dims`, and with `evaluate.equal_dim` also every
+    trained CAE's dimension, so that each CAE is compared with PCA and PCA-whitening of exactly its size."""
+    dims = set(P.evaluate.pca_dims)
+    if P.evaluate.equal_dim:
+        dims |= {m.dim for m in cae_methods(P, backbone)}
+    return sorted(dims)
+
+
+def listed(P) -> tuple[list[Method], list[Method]]:
+    """(available, not available) methods from params: per cached backbone its baselines (PCA at
+    `pca_dimensions`), then every CAE configuration trained on it; NetVLAD only with a checkpoint (else listed
+    as not available)."""
+    from .backbones import output_shape
+
+    fp, ep = P.features, P.evaluate
     out, missing = [], []
     for bp in fp.backbones:
         c, h, w = output_shape(bp.name, fp.height, fp.width)
         if ep.raw:
             out.append(Method("raw", bp.name, c * h * w))
         out += [Method(k, bp.name, c) for k in ep.pooling]
-        out += [Method(k, bp.name, d, config=str(d)) for d in ep.pca_dims for k in ("pca", "pca_whiten")]
-        if bp.name in tp.backbones:
-            for d1, d2, d3, v in product(tp.d1, tp.d2, tp.d3, tp.variants):
-                cfg = TrainConfig(bp.name, d1, d2, d3, v)
-                gh, gw = encoder_grids((h, w), plan_for((h, w), v))[-1]
-                dim = d3 * gh * gw
-                out.append(Method("cae", bp.name, dim, config=cfg.name))
+        out += [Method(k, bp.name, d, config=str(d)) for d in pca_dimensions(P, bp.name) for k in ("pca", "pca_whiten")]
+        out += cae_methods(P, bp.name)
     vgg = next((b for b in fp.backbones if b.name == "vgg16"), None)
     if ep.netvlad is None:
         missing.append(Method("netvlad", "vgg16", NETVLAD_DIM,
