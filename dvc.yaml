@@ -192,6 +192,7 @@ stages:
         - src/caevpr/params.py
         - src/caevpr/evaluate.py
         - src/caevpr/methods.py
+        - src/caevpr/stats.py
         - src/caevpr/progress.py
         - src/caevpr/baselines.py
         - src/caevpr/retrieval.py
@@ -247,6 +248,8 @@ stages:
       - src/caevpr/paper_table3.csv
       - src/caevpr/methods.py
       - src/caevpr/landing.py
+      - src/caevpr/stats.py
+      - src/caevpr/claims.py
       - src/caevpr/plots.py
       - src/caevpr/images.py
       - src/caevpr/split.py
@@ -277,6 +280,14 @@ stages:
       - reports/tables/paper_vs_run.md:
           cache: false
       - reports/tables/paper_vs_run.csv:
+          cache: false
+      - reports/tables/comparisons.md:
+          cache: false
+      - reports/tables/comparisons.csv:
+          cache: false
+      - reports/tables/claims.md:
+          cache: false
+      - reports/tables/claims.csv:
           cache: false
       - reports/index.html:
           cache: false
