@@ -149,3 +149,20 @@ def test_equal_dimension_baselines_fit_pca_at_every_trained_caes_size():
     assert {("pca", 4096), ("pca_whiten", 4096), ("pca_whiten", 1024)} <= listed
     off = P.model_copy(update={"evaluate": P.evaluate.model_copy(update={"equal_dim": False})})
     assert MT.pca_dimensions(off, "efficientnet_lite0") == P.evaluate.pca_dims
+
+
+def test_the_random_projection_is_reproducible_and_keeps_similarities():
+    rng = np.random.default_rng(0)
+    maps = rng.standard_normal((6, 8, 25, 30)).astype(np.float32)  # D = 6000: two blocks
+    maps[1] = maps[0] + 0.3 * rng.standard_normal(maps[0].shape)  # a near copy of map 0
+    rp = BL.RandomProjection(512)
+    z = rp.project(maps)
+    assert z.shape == (6, 512) and np.allclose(np.linalg.norm(z, axis=1), 1, atol=1e-5)
+    assert np.array_equal(z, BL.RandomProjection(512).project(maps)) and not np.allclose(z, BL.RandomProjection(512, seed=1).project(maps))
+    x = maps.reshape(6, -1)
+    x = x / np.linalg.norm(x, axis=1, keepdims=True)
+    assert np.abs(z @ z.T - x @ x.T).max() < 0.15  # Johnson-Lindenstrauss: cosines kept to about 1/sqrt(512)
+    from caevpr import params
+
+    P = params.load("params.yaml")
+    assert {("rp", 1024), ("rp", 4096)} <= {(m.kind, m.dim) for m in MT.listed(P)[0]}

@@ -70,6 +70,31 @@ class PCAModel:
             return cls(z["mean"], z["components"], z["explained_variance"])
 
 
+@dataclass(frozen=True)
+class RandomProjection:
+    """A Gaussian random projection of the L2-normalised raw map to `dim` (then L2-normalised again): the
+    baseline any compression should beat at equal size. The D x dim matrix is never held whole: it is drawn
+    again, block by block of input rows, from (`seed`, block) at every use, so VGG16's 614,400 x 4096 (10 GB in
+    float32) costs BLOCK x dim floats at a time and the same seed always gives the same projection."""
+
+    dim: int
+    seed: int = 0
+
+    BLOCK = 4096
+
+    def matrix_block(self, start: int, rows: int) -> np.ndarray:
+        rng = np.random.default_rng([self.seed, start // self.BLOCK])
+        return rng.standard_normal((rows, self.dim), dtype=np.float32)
+
+    def project(self, maps: np.ndarray) -> np.ndarray:
+        x = _flat_normalised(maps).astype(np.float32)
+        z = np.zeros((len(x), self.dim), np.float32)
+        for a in range(0, x.shape[1], self.BLOCK):
+            b = min(a + self.BLOCK, x.shape[1])
+            z += x[:, a:b] @ self.matrix_block(a, b - a)
+        return l2_normalise(z)
+
+
 def fit_pca(maps, dim: int, batch: int = 512, transform=None) -> PCAModel:
     """IncrementalPCA of `maps` (a MapSet of training maps) to `dim` components, reading `batch` maps at a time,
     each batch first turned into descriptors by `transform` if given (e.g. NetVLAD). `dim` is capped at the

@@ -45,6 +45,9 @@ def descriptors(method: Method, ctx: Context, traversal) -> retrieval.Descriptor
         return retrieval.RawMaps(store, rows)
     if method.kind in baselines.POOLINGS:
         return retrieval.InMemory(_chunked(store, rows, lambda m: baselines.pool(m, method.kind, ctx.gem_p), ctx.chunk))
+    if method.kind == "rp":
+        rp = baselines.RandomProjection(method.dim)
+        return retrieval.InMemory(_chunked(store, rows, rp.project, ctx.chunk))
     if method.kind in ("pca", "pca_whiten"):
         pca = ctx.pcas[(method.backbone, int(method.config))]
         return retrieval.InMemory(_chunked(store, rows, lambda m: pca.project(m, method.kind == "pca_whiten"), ctx.chunk))

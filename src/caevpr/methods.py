@@ -1,6 +1,7 @@
 """The descriptor methods: what exists for given params, its name and label, and where its fitted state lives.
 
-A `Method` names one way of describing images (raw map, pooling, PCA, a trained CAE, NetVLAD). The baselines
+A `Method` names one way of describing images (raw map, pooling, PCA, a random projection, a trained CAE,
+NetVLAD). The baselines
 stage fits the PCAs that these name, the evaluation stage scores them and the report tables them, so the list
 lives here, below all three.
 """
@@ -15,7 +16,7 @@ LETTER = {"alexnet": "A", "alexnet_matconvnet": "A", "vgg16": "V"}  # the paper'
 
 @dataclass(frozen=True)
 class Method:
-    """One descriptor: `kind` in raw | gem | max | avg | pca | pca_whiten | cae | netvlad, on `backbone`."""
+    """One descriptor: `kind` in raw | gem | max | avg | pca | pca_whiten | rp | cae | netvlad, on `backbone`."""
 
     kind: str
     backbone: str
@@ -35,7 +36,7 @@ class Method:
             widths, variant = self.config.split("_")[-2:]
             return f"Ours{LETTER.get(self.backbone, 'E')} {widths} {variant} ({self.dim}-d)"
         names = {"raw": "raw", "gem": "GeM", "max": "max-pool", "avg": "avg-pool", "pca": "PCA",
-                 "pca_whiten": "PCA-whitened", "netvlad": "NetVLAD"}
+                 "pca_whiten": "PCA-whitened", "netvlad": "NetVLAD", "rp": "random projection"}
         return f"{self.backbone} {names[self.kind]} ({self.dim}-d)" if self.dim else f"{self.backbone} {names[self.kind]}"
 
 
@@ -81,6 +82,8 @@ def listed(P) -> tuple[list[Method], list[Method]]:
             out.append(Method("raw", bp.name, c * h * w))
         out += [Method(k, bp.name, c) for k in ep.pooling]
         out += [Method(k, bp.name, d, config=str(d)) for d in pca_dimensions(P, bp.name) for k in ("pca", "pca_whiten")]
+        if ep.equal_dim:  # a Gaussian random projection at every CAE's size (nothing to fit)
+            out += [Method("rp", bp.name, d, config=str(d)) for d in sorted({m.dim for m in cae_methods(P, bp.name)})]
         out += cae_methods(P, bp.name)
     vgg = next((b for b in fp.backbones if b.name == "vgg16"), None)
     if ep.netvlad is None:
