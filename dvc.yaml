@@ -91,16 +91,18 @@ stages:
           cache: false
 
   train:
-    matrix:                       # one stage per configuration: train@<backbone>-<d1>-<d2>-<d3>-<variant>
+    matrix:                       # one stage per configuration: train@<backbone>-<d1>-<d2>-<d3>-<variant>-<seed>
       backbone: ${train.backbones}
       d1: ${train.d1}
       d2: ${train.d2}
       d3: ${train.d3}
       variant: ${train.variants}
+      seed: ${train.seeds}
     cmd: >-
       python -m caevpr.notebook notebooks/03_train.ipynb
-      --suffix _${item.backbone}_${item.d1}-${item.d2}-${item.d3}_${item.variant}
+      --suffix _${item.backbone}_${item.d1}-${item.d2}-${item.d3}_${item.variant}_s${item.seed}
       -p backbone ${item.backbone} -p d1 ${item.d1} -p d2 ${item.d2} -p d3 ${item.d3} -p variant ${item.variant}
+      -p seed ${item.seed}
     deps:
       - notebooks/03_train.ipynb
       - src/caevpr/notebook.py
@@ -117,33 +119,32 @@ stages:
       - src/caevpr/progress.py
       - data/split
       - data/features/${item.backbone}-${features.height}x${features.width}
-    params:                       # not the lists: adding a d3 must not retrain the others
+    params:                       # not the lists: adding a d3 or a seed must not retrain the others
       - train.epochs
       - train.batch_size
       - train.lr
-      - train.seed
       - train.eval_every
       - train.fast
       - train.device
       - train.processes
       - features.jitter_copies
     outs:
-      - data/models/${item.backbone}_${item.d1}-${item.d2}-${item.d3}_${item.variant}:
+      - data/models/${item.backbone}_${item.d1}-${item.d2}-${item.d3}_${item.variant}_s${item.seed}:
           persist: true           # the per-epoch checkpoint: a killed run resumes from it
-      - reports/03_train_${item.backbone}_${item.d1}-${item.d2}-${item.d3}_${item.variant}.ipynb:
+      - reports/03_train_${item.backbone}_${item.d1}-${item.d2}-${item.d3}_${item.variant}_s${item.seed}.ipynb:
           cache: false
-      - reports/03_train_${item.backbone}_${item.d1}-${item.d2}-${item.d3}_${item.variant}.html:
+      - reports/03_train_${item.backbone}_${item.d1}-${item.d2}-${item.d3}_${item.variant}_s${item.seed}.html:
           cache: false
-      - reports/provenance/03_train_${item.backbone}_${item.d1}-${item.d2}-${item.d3}_${item.variant}.json:
+      - reports/provenance/03_train_${item.backbone}_${item.d1}-${item.d2}-${item.d3}_${item.variant}_s${item.seed}.json:
           cache: false
-      - reports/figures/train_${item.backbone}_${item.d1}-${item.d2}-${item.d3}_${item.variant}.pdf:
+      - reports/figures/train_${item.backbone}_${item.d1}-${item.d2}-${item.d3}_${item.variant}_s${item.seed}.pdf:
           cache: false
-      - reports/metrics/train_${item.backbone}_${item.d1}-${item.d2}-${item.d3}_${item.variant}.json:
+      - reports/metrics/train_${item.backbone}_${item.d1}-${item.d2}-${item.d3}_${item.variant}_s${item.seed}.json:
           cache: false
     plots:                        # dvc plots show: the curves figure, and validation loss per epoch
-      - reports/figures/train_${item.backbone}_${item.d1}-${item.d2}-${item.d3}_${item.variant}.png:
+      - reports/figures/train_${item.backbone}_${item.d1}-${item.d2}-${item.d3}_${item.variant}_s${item.seed}.png:
           cache: false
-      - reports/train/${item.backbone}_${item.d1}-${item.d2}-${item.d3}_${item.variant}.csv:
+      - reports/train/${item.backbone}_${item.d1}-${item.d2}-${item.d3}_${item.variant}_s${item.seed}.csv:
           x: epoch
           y: val_loss
           cache: false

@@ -63,7 +63,7 @@ train:                       # one CAE per combination of the lists below (a DVC
   epochs: 15                 # the paper: 50 (on ~24k maps); the demo's validation Recall@1 levels off by ~epoch 9 (reports/figures/train_*.png)
   batch_size: 32             # the paper: 128; 32 gives the small demo 4x the updates per epoch (see README)
   lr: 0.001                  # Adam (the paper)
-  seed: 43                   # the authors' code
+  seeds: [43]                 # one CAE per seed (the authors' code: 43); several give Table 3 their mean and range
   eval_every: 3              # validation Recall@1/5 every 3 epochs (the authors' code: 5)
   fast: true                 # bf16 autocast for the CAE (false: fp32)
   device: auto               # cuda when visible, else cpu

@@ -62,7 +62,7 @@ train:
   epochs: 40                 # measured here: the CAE passes the raw map only after ~30 epochs on Nordland
   batch_size: 32
   lr: 0.001
-  seed: 43
+  seeds: [43]               # one CAE per seed (the authors' code: 43); several give Table 3 their mean and range
   eval_every: 5
   fast: true
   device: auto

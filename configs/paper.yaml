@@ -85,7 +85,7 @@ train:
   epochs: 50
   batch_size: 128
   lr: 0.001
-  seed: 43
+  seeds: [43]               # one CAE per seed (the authors' code: 43); several give Table 3 their mean and range
   eval_every: 5              # the authors' code
   fast: true
   device: auto

@@ -5,6 +5,7 @@ import matplotlib
 import numpy as np
 import pytest
 import torch
+import yaml
 from sklearn.decomposition import PCA
 
 from caevpr import baselines as BL
@@ -118,9 +119,9 @@ def test_listed_cae_dimensions_are_those_of_the_models(config):
     P = params.load(ROOT / config)
     available, _ = MT.listed(P)
     caes = [m for m in available if m.kind == "cae"]
-    assert len(caes) == len(P.train.backbones) * len(P.train.d3) * len(P.train.variants)
+    assert len(caes) == len(P.train.backbones) * len(P.train.d3) * len(P.train.variants) * len(P.train.seeds)
     for m in caes[:: max(1, len(caes) // 6)]:
-        widths, variant = m.config.split("_")[-2:]
+        widths, variant = m.shape.split("_", 1)
         d1, d2, d3 = map(int, widths.split("-"))
         shape = output_shape(m.backbone, P.features.height, P.features.width)
         assert m.dim == CAE(CAEConfig(shape, d1, d2, d3, variant)).dim
@@ -166,3 +167,16 @@ def test_the_random_projection_is_reproducible_and_keeps_similarities():
 
     P = params.load("params.yaml")
     assert {("rp", 1024), ("rp", 4096)} <= {(m.kind, m.dim) for m in MT.listed(P)[0]}
+
+
+def test_every_seed_of_a_configuration_is_its_own_method_of_one_group():
+    from caevpr import params
+
+    raw = yaml.safe_load((ROOT / "params.yaml").read_text())
+    raw["train"].update(d3=[32], seeds=[43, 7])
+    P = params.parse(raw, "params.yaml")
+    caes = [m for m in MT.listed(P)[0] if m.kind == "cae"]
+    assert [m.name for m in caes] == ["cae efficientnet_lite0 128-128-32_c1_s43", "cae efficientnet_lite0 128-128-32_c1_s7"]
+    assert [m.seed for m in caes] == [43, 7] and {m.group for m in caes} == {"cae efficientnet_lite0 128-128-32_c1"}
+    assert {m.label for m in caes} == {"OursE 128-128-32 c1 (1024-d)"} and {m.shape for m in caes} == {"128-128-32_c1"}
+    assert MT.pca_dimensions(P, "efficientnet_lite0") == [256, 1024]  # the CAEs' 1024 once

@@ -39,7 +39,7 @@ CAMPUS = 24  # UACampus places (at least 20: Recall@20)
 TABLE1 = ["dbSummer vs. qWinter", "dbNight vs. qDay", "dbNight vs. qAutumn", "dbNight vs. qSnow",
           "dbSunCloud vs. qSnow", "dbSunCloud vs. qAutumn"]  # the paper's Table 1, in configs/paper.yaml's order
 D3 = [8, 128]
-CONFIGS = [f"{b}-128-128-{d3}-{v}" for b in ("alexnet", "vgg16") for d3 in D3 for v in ("c1", "c2")]
+CONFIGS = [f"{b}-128-128-{d3}-{v}-43" for b in ("alexnet", "vgg16") for d3 in D3 for v in ("c1", "c2")]
 
 
 @pytest.fixture(scope="module")
@@ -186,7 +186,7 @@ def test_figures_exist_and_name_the_datasets_they_show(repo):
 def authors_repo(world, tmp_path_factory):
     repo = copy_repo(tmp_path_factory.mktemp("authors"), _miniature(world, "robotcar_authors", "robotcar_authors"),
                      "configs/paper.yaml")
-    log = dvc(repo, "repro", "train@alexnet-128-128-8-c2", "train@vgg16-128-128-128-c1")
+    log = dvc(repo, "repro", "train@alexnet-128-128-8-c2-43", "train@vgg16-128-128-128-c1-43")
     assert "Running stage 'split'" in log and "Running stage 'features'" in log
     return repo
 
@@ -200,6 +200,6 @@ def test_the_authors_layout_gives_the_split_its_regions_and_trains(authors_repo,
         want = csv["dataset_type"].map({1: "test", 2: "train", 3: "val"}).to_numpy()
         assert list(s.regions[name]) == list(want), name
     assert set(s.regions["summer"]) == {"test"}  # Nordland stays evaluation-only
-    for config, dim_at_least in (("alexnet_128-128-8_c2", 8), ("vgg16_128-128-128_c1", 128)):
+    for config, dim_at_least in (("alexnet_128-128-8_c2_s43", 8), ("vgg16_128-128-128_c1_s43", 128)):
         summary = json.loads((authors_repo / f"reports/metrics/train_{config}.json").read_text())
         assert summary["epochs"] == 2 and summary["dim"] >= dim_at_least and 0 <= summary["val_r1"] <= 1

@@ -129,3 +129,14 @@ def test_test_datasets_share_no_traversal_names_and_pairs_stay_within_a_dataset(
 def test_traversal_names_must_be_usable_in_file_names(raw):
     raw["data"]["traversals"][0]["name"] = "sun/cloud"
     assert "data.traversals.0.name" in _error(raw)
+
+
+def test_the_old_single_seed_key_says_what_replaced_it(raw):
+    raw["train"].pop("seeds")
+    raw["train"]["seed"] = 43
+    with pytest.raises(ParamsError, match=r"train.seed: unknown key \(value 43\); replaced by train.seeds"):
+        parse(raw, "params.yaml")
+    raw["train"].pop("seed")
+    raw["train"]["seeds"] = [43, 43]
+    with pytest.raises(ParamsError, match=r"train.seeds lists \[43\] more than once"):
+        parse(raw, "params.yaml")

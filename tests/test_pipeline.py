@@ -24,9 +24,9 @@ def repo(tmp_path_factory):
     return copy_repo(tmp_path_factory.mktemp("repo"), tiny)
 
 
-STAGES = ("demo", "split", "features", "train@efficientnet_lite0-8-8-4-c1", "baselines", "evaluate@0", "evaluate@3", "report")
+STAGES = ("demo", "split", "features", "train@efficientnet_lite0-8-8-4-c1-43", "baselines", "evaluate@0", "evaluate@3", "report")
 STORE = "data/features/efficientnet_lite0-256x192"
-CONFIG = "efficientnet_lite0_8-8-4_c1"
+CONFIG = "efficientnet_lite0_8-8-4_c1_s43"
 
 
 def test_repro_runs_every_stage_then_is_a_no_op(repo):
@@ -54,7 +54,7 @@ def test_repro_runs_every_stage_then_is_a_no_op(repo):
     assert f"train_{CONFIG}.json" in shown and "val_r1" in shown and "eval_night__snow.json" in shown
     scores = json.loads((repo / "reports/eval/night__snow/metrics.json").read_text())
     assert {"raw efficientnet_lite0", "gem efficientnet_lite0", "pca_whiten efficientnet_lite0 256",
-            f"cae efficientnet_lite0 8-8-4_c1"} <= set(scores["methods"])
+            f"cae efficientnet_lite0 8-8-4_c1_s43"} <= set(scores["methods"])
     assert all(0 <= m["R@1"] <= m["R@5"] <= m["R@10"] <= 1 for m in scores["methods"].values())
     assert "not available: needs a Pitts30k NetVLAD checkpoint" in json.dumps(scores["not available"])
     assert "OursE 8-8-4 c1 (4-d)" in (repo / "reports/tables/table3_results.md").read_text()
@@ -92,20 +92,43 @@ def test_dvc_plots_show_needs_no_cdn_with_the_projects_template(repo, tmp_path):
 
 
 def test_changing_a_split_parameter_reruns_the_split_and_what_follows_it(repo):
-    p = yaml.safe_load((repo / "params.yaml").read_text())
+    """Up to the features stage (what follows it reruns by the same rule); then the parameter goes back and
+    the split and its stores come out as before, so the later tests find every later stage up to date."""
+    original = (repo / "params.yaml").read_text()
+    p = yaml.safe_load(original)
     p["split"]["buffer_m"] = 27.0
     (repo / "params.yaml").write_text(yaml.safe_dump(p, sort_keys=False))
-    log = dvc(repo, "repro")
+    log = dvc(repo, "repro", "features")
     assert "Running stage 'split'" in log and "Running stage 'features'" in log
     assert "Running stage 'demo'" not in log
+    (repo / "params.yaml").write_text(original)
+    dvc(repo, "repro", "features")
+    assert "train@efficientnet_lite0-8-8-4-c1-43" not in dvc(repo, "status")  # the split and stores are as before
 
 
-def test_an_experiment_with_another_d3_trains_only_that_configuration(repo):
-    log = dvc(repo, "exp", "run", "-S", "train.d3=[4,6]")
-    assert "Running stage 'train@efficientnet_lite0-8-8-6-c1'" in log and "Running stage 'report'" in log
-    assert "Running stage 'train@efficientnet_lite0-8-8-4-c1'" not in log and "Running stage 'features'" not in log
-    assert "OursE 8-8-6 c1 (6-d)" in (repo / "reports/tables/table3_results.md").read_text()
+def test_an_experiment_with_another_d3_and_seed_trains_only_those_configurations(repo):
+    """train.seeds: one CAE per seed of every configuration; Table 3 gives the mean over seeds, their range
+    and the interval of that mean; the configurations already trained are not retrained."""
+    log = dvc(repo, "exp", "run", "-S", "train.d3=[4,6]", "-S", "train.seeds=[43,44]")
+    for new in ("8-8-6-c1-43", "8-8-6-c1-44", "8-8-4-c1-44"):
+        assert f"Running stage 'train@efficientnet_lite0-{new}'" in log, new
+    assert "Running stage 'report'" in log
+    assert "Running stage 'train@efficientnet_lite0-8-8-4-c1-43'" not in log and "Running stage 'features'" not in log
+    for seed in (43, 44):
+        state = torch.load(repo / f"data/models/efficientnet_lite0_8-8-6_c1_s{seed}" / T.STATE, weights_only=True)
+        assert state["identity"]["seed"] == seed
+    a, b = (torch.load(repo / f"data/models/efficientnet_lite0_8-8-6_c1_s{s}" / T.LAST, weights_only=True)["model"]
+            for s in (43, 44))
+    assert any(not torch.equal(a[k], b[k]) for k in a)  # two seeds, two different CAEs
+    t3 = pd.read_csv(repo / "reports/tables/table3_results.csv")
+    ours = t3[t3["Method"] == "OursE 8-8-6 c1 (6-d)"]
+    assert len(ours) == 4 and (ours["seeds"] == 2).all()  # one row per pair: the two seeds' mean
+    assert (ours["R@1 min"] <= ours["R@1"]).all() and (ours["R@1"] <= ours["R@1 max"]).all()
+    assert (ours["AP low"] <= ours["AP"]).all() and (ours["AP"] <= ours["AP high"]).all()
+    assert "(seeds " in (repo / "reports/tables/table3_results.md").read_text()
     assert len(pd.read_csv(repo / "reports/tables/table2_ablation.csv")) == 2
+    comparisons = pd.read_csv(repo / "reports/tables/comparisons.csv")
+    assert set(comparisons["seed"]) == {43, 44}
 
 
 def test_adding_a_backbone_computes_only_its_stores(repo):
@@ -139,8 +162,8 @@ def test_train_processes_2_makes_the_stage_train_under_torchrun(repo):
     p = yaml.safe_load((repo / "params.yaml").read_text())
     p["train"].update(processes=2, d3=[4])
     (repo / "params.yaml").write_text(yaml.safe_dump(p, sort_keys=False))
-    log = dvc(repo, "repro", "train@efficientnet_lite0-8-8-4-c1")
-    assert "Running stage 'train@efficientnet_lite0-8-8-4-c1'" in log  # processes is part of the run's identity
+    log = dvc(repo, "repro", "train@efficientnet_lite0-8-8-4-c1-43")
+    assert "Running stage 'train@efficientnet_lite0-8-8-4-c1-43'" in log  # processes is part of the run's identity
     state = torch.load(repo / f"data/models/{CONFIG}" / T.STATE, weights_only=True)
     assert state["identity"]["processes"] == 2 and state["epoch"] == 2
     assert "torch.distributed.run --standalone --nproc_per_node=2" in (repo / f"reports/03_train_{CONFIG}.ipynb").read_text()

@@ -14,7 +14,7 @@ pytestmark = [pytest.mark.pipeline, pytest.mark.real_data]
 
 FRAMES = range(10, 4010, 10)  # the first 400 frames of each season (about 67 minutes of the journey)
 PAIR = "summer__winter"
-CONFIG = "efficientnet_lite0_32-32-16_c1"
+CONFIG = "efficientnet_lite0_32-32-16_c1_s43"
 
 
 @pytest.fixture(scope="module")
@@ -42,7 +42,7 @@ def test_real_nordland_pipeline_gives_real_results(repo):
     assert len(split) == 2 * len(FRAMES) and set(split["region"]) >= {"train", "val", "test"}
     scores = json.loads((repo / f"reports/eval/{PAIR}/metrics.json").read_text())
     methods = scores["methods"]
-    raw, cae = methods["raw efficientnet_lite0"], methods[f"cae efficientnet_lite0 32-32-16_c1"]
+    raw, cae = methods["raw efficientnet_lite0"], methods[f"cae efficientnet_lite0 32-32-16_c1_s43"]
     for m in methods.values():
         assert {"AP", "R@1", "R@5", "R@10", "R@20"} <= set(m) and all(0 <= m[k] <= 1 for k in ("AP", "R@1", "R@5"))
     chance = 5 / len(FRAMES)  # a 5-frame window among the summer frames

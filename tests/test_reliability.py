@@ -78,10 +78,10 @@ def test_two_forced_runs_give_byte_identical_metrics_and_record_versions_and_dev
     repo, _, _, first = world
     dvc(repo, "repro", "--force", "report")
     second = {p.name: p.read_bytes() for p in (repo / "reports/metrics").glob("*.json")}
-    assert set(first) == {f"eval_{PAIR}.json", "train_efficientnet_lite0_8-8-4_c1.json"} == set(second)
+    assert set(first) == {f"eval_{PAIR}.json", "train_efficientnet_lite0_8-8-4_c1_s43.json"} == set(second)
     for name in first:
         assert first[name] == second[name], f"{name} differs between two forced runs"
-    prov = json.loads((repo / "reports/provenance/03_train_efficientnet_lite0_8-8-4_c1.json").read_text())
+    prov = json.loads((repo / "reports/provenance/03_train_efficientnet_lite0_8-8-4_c1_s43.json").read_text())
     assert prov["packages"]["torch"] and prov["cpu"] and "cuda device" in prov
     lock = (repo / "dvc.lock").read_text()
     assert "reports/provenance/02_features.json" in lock and "reports/provenance/05_evaluate_summer__winter.json" in lock

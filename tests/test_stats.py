@@ -79,8 +79,9 @@ def test_the_reports_comparisons_read_the_saved_top1_decisions():
             rows += [{"method": method, "query": f"q{q}", "rank": 1, "database": "d", "similarity": sim[q], "correct": correct[q]},
                      {"method": method, "query": f"q{q}", "rank": 2, "database": "e", "similarity": -1.0, "correct": False}]
     summary = {"label": "dbA vs. qB", "queries": n, "methods": {
-        "cae b 4-4-4_c1": {"label": "OursE 4-4-4 c1 (4-d)", "AP": 0.9}, "raw b": {"label": "b raw", "AP": 0.3},
-        "pca_whiten b 4": {"label": "b PCA-whitened (4-d)", "AP": 0.5}}}
+        "cae b 4-4-4_c1": {"label": "OursE 4-4-4 c1 (4-d)", "AP": 0.9, "dim": 4}, "raw b": {"label": "b raw", "AP": 0.3, "dim": 100},
+        "pca_whiten b 4": {"label": "b PCA-whitened (4-d)", "AP": 0.5, "dim": 4},
+        "pca b 8": {"label": "b PCA (8-d)", "AP": 0.95, "dim": 8}}}  # better, but not of the CAE's size
     r = report.PairResults("a__b", summary, pd.DataFrame(), pd.DataFrame(), pd.DataFrame(rows))
     t = report.comparisons({"a__b": r})
     assert list(t["B"]) == ["b raw", "b PCA-whitened (4-d)"]
@@ -140,3 +141,38 @@ def test_the_claims_table_gives_each_claim_a_verdict_from_the_saved_results():
     assert claims.check(scores, comps).iloc[0]["verdict"] == "not significant at 0.05"
     comps.loc[0, ["A right, B wrong", "B right, A wrong", "AP(A) - AP(B)"]] = [5, 40, -0.2]
     assert claims.check(scores, comps).iloc[0]["verdict"] == "does not hold"
+
+
+def test_a_mean_over_seeds_has_the_seeds_range_and_the_interval_of_the_mean():
+    """Two seeds of one CAE become one row: the mean, the range over seeds, and the bootstrap interval of the
+    mean (queries resampled alike for both seeds); identical seeds give the single seed's interval."""
+    import pandas as pd
+
+    from caevpr import report, stats
+
+    rng = np.random.default_rng(3)
+    n = 200
+    ranks = {43: rng.integers(0, 4, n), 44: rng.integers(0, 3, n)}  # 0: no correct match in the top N
+    sim = {k: rng.random(n) for k in ranks}
+    rows, fc, methods = [], [], {}
+    for seed, r in ranks.items():
+        name = f"cae b 4-4-4_c1_s{seed}"
+        for q in range(n):
+            rows.append({"method": name, "query": f"q{q}", "rank": 1, "database": "d", "similarity": sim[seed][q], "correct": r[q] == 1})
+        fc.append(pd.DataFrame({"method": name, "query": np.arange(n), "rank": r}))
+        methods[name] = {"label": "OursE 4-4-4 c1 (4-d)", "dim": 4, "R@1": float((r == 1).mean()),
+                         "R@5": float((r > 0).mean()), "R@10": float((r > 0).mean()), "AP": float(stats.average_precision(r == 1, sim[seed])[0]),
+                         "R@1 low": 0.0, "R@1 high": 1.0, "AP low": 0.0, "AP high": 1.0}
+    res = report.PairResults("a__b", {"label": "dbA vs. qB", "queries": n, "methods": methods}, pd.DataFrame(),
+                             pd.DataFrame(), pd.DataFrame(rows), pd.concat(fc))
+    row = report.over_seeds({"a__b": res}).iloc[0]
+    assert row["method"] == "cae b 4-4-4_c1" and row["seeds"] == 2
+    r1 = [(ranks[k] == 1).mean() for k in ranks]
+    assert row["R@1"] == pytest.approx(np.mean(r1)) and (row["R@1 min"], row["R@1 max"]) == (min(r1), max(r1))
+    want = stats.mean_interval(np.mean([ranks[k] == 1 for k in ranks], axis=0))
+    assert (row["R@1 low"], row["R@1 high"]) == pytest.approx((want.low, want.high))
+    assert row["AP low"] <= row["AP"] <= row["AP high"] and 0 < row["AP high"] - row["AP low"] < 0.3
+    same = stats.seed_mean_ap_interval(np.stack([ranks[43] == 1] * 2), np.stack([sim[43]] * 2))
+    assert same == stats.ap_interval(ranks[43] == 1, sim[43])
+    shown = report.table3({"a__b": res})[1]
+    assert "(seeds " in shown["R@1"].iloc[0] and "seeds" in shown

@@ -54,7 +54,7 @@ def _world(root: Path, corrupt: bool = False):
 
 def _params(**kw) -> TrainParams:
     base = dict(backbones=["efficientnet_lite0"], d1=[4], d2=[4], d3=[4], variants=["c1"], epochs=4, batch_size=16,
-                lr=1e-3, seed=43, eval_every=2, fast=False)
+                lr=1e-3, seeds=[43], eval_every=2, fast=False)
     return TrainParams(**{**base, **kw})
 
 
@@ -140,7 +140,7 @@ def test_other_settings_do_not_resume_a_checkpoint(tmp_path, capsys):
 
 
 def test_nan_loss_stops_naming_the_configuration_and_epoch(tmp_path):
-    with pytest.raises(T.TrainingDiverged, match=r"synthetic_4-4-4_c1: training loss became nan at epoch 1"):
+    with pytest.raises(T.TrainingDiverged, match=r"synthetic_4-4-4_c1_s43: training loss became nan at epoch 1"):
         _run(tmp_path, "nan", _params(), corrupt=True)
 
 

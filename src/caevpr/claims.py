@@ -29,8 +29,9 @@ def _largest_caes(scores: pd.DataFrame) -> pd.DataFrame:
 
 
 def check(scores: pd.DataFrame, comparisons: pd.DataFrame, stand_in: str = "") -> pd.DataFrame:
-    """One row per claim. `scores`: report.scores (one row per pair and method); `comparisons`:
-    report.comparisons (paired tests); `stand_in`: what of the run is not the paper's (appended to every row)."""
+    """One row per claim. `scores`: report.over_seeds (one row per pair and method, several seeds averaged);
+    `comparisons`: report.comparisons (paired tests, one row per seed: a claim holds only if it holds for every
+    seed); `stand_in`: what of the run is not the paper's (appended to every row)."""
     rows = []
 
     def add(claim, evidence, verdict):
@@ -48,8 +49,10 @@ def check(scores: pd.DataFrame, comparisons: pd.DataFrame, stand_in: str = "") -
         ap = [(d > 0, p < ALPHA) for d, p in zip(vs_raw["AP(A) - AP(B)"], vs_raw["AP p"])]
         verdicts = {_verdict(*zip(*r1)), _verdict(*zip(*ap))}
         verdict = "holds" if verdicts == {"holds"} else ("does not hold" if "does not hold" in verdicts else f"not significant at {ALPHA}")
-        ev = "; ".join(f"{d}: R@1 +{a}/-{b} queries (McNemar p={p:.3g}), AP {x:+.3f} (p={q:.3g})" for d, a, b, p, x, q in zip(
-            vs_raw["Dataset"], vs_raw["A right, B wrong"], vs_raw["B right, A wrong"], vs_raw["R@1 McNemar p"],
+        seeds = vs_raw["seed"] if "seed" in vs_raw and vs_raw["seed"].nunique() > 1 else [None] * len(vs_raw)
+        ev = "; ".join(f"{d}{f' seed {s}' if s is not None else ''}: R@1 +{a}/-{b} queries (McNemar p={p:.3g}), "
+                       f"AP {x:+.3f} (p={q:.3g})" for d, s, a, b, p, x, q in zip(
+            vs_raw["Dataset"], seeds, vs_raw["A right, B wrong"], vs_raw["B right, A wrong"], vs_raw["R@1 McNemar p"],
             vs_raw["AP(A) - AP(B)"], vs_raw["AP p"]))
         add("The CAE beats its backbone's raw conv5 map in R@1 and AP on every pair", ev, verdict)
     # 2. the CAE beats NetVLAD on most pairs

@@ -71,9 +71,12 @@ class MethodResult:
     distances: retrieval.DistanceHistograms
     neighbours: retrieval.Neighbours  # top-k per query
     intervals: dict[str, stats.Interval] = field(default_factory=dict)  # "R@1", "AP": 95% bootstrap over queries
+    first_correct: np.ndarray | None = None  # per query: rank of the first correct match (1-based), 0: none in the top max(recall_at)
 
     def summary(self) -> dict:
-        out = {"label": self.method.label, "dim": self.method.dim, "AP": self.pr.ap,
+        m = self.method
+        out = {"label": m.label, "kind": m.kind, "backbone": m.backbone, "group": m.group, "seed": m.seed,
+               "dim": m.dim, "AP": self.pr.ap,
                "AP (recall of queries)": self.pr.ap_of_queries}
         out.update({f"R@{n}": r for n, r in self.recall.items()})
         out["R@100%P"] = self.pr.recall_at_full_precision()
@@ -87,7 +90,9 @@ class MethodResult:
 def evaluate_method(method: Method, ctx: Context, pair: EvalPair, recall_at, keep: int, bins: int) -> MethodResult:
     db, q = descriptors(method, ctx, pair.database), descriptors(method, ctx, pair.query)
     nn = retrieval.top_k(q, db, max(max(recall_at), keep), chunk=ctx.chunk)
+    hit = metrics.correct_matrix(nn, pair.positives)[:, :max(recall_at)]
     return MethodResult(
+        first_correct=np.where(hit.any(axis=1), hit.argmax(axis=1) + 1, 0),
         intervals=query_intervals(nn, pair.positives, recall_at),
         method=method,
         recall=metrics.recall_at_n(nn, pair.positives, recall_at),
@@ -111,7 +116,8 @@ def query_intervals(nn: retrieval.Neighbours, positives, recall_at) -> dict[str,
 
 def write_results(pair: EvalPair, results: list[MethodResult], unavailable: list[Method], folder: str | Path,
                   plots_folder: str | Path, metrics_file: str | Path) -> None:
-    """Per pair: `folder`/metrics.json (every number) and retrievals.csv (top-k per query); `plots_folder`/
+    """Per pair: `folder`/metrics.json (every number), retrievals.csv (top-k per query) and first_correct.csv
+    (the rank of each query's first correct match); `plots_folder`/
     pr/<method>.csv and distances/<method>__{true,false}.csv (DVC plots: one line per file); and the flat
     DVC metrics file."""
     folder, plots_folder = Path(folder), Path(plots_folder)
@@ -133,6 +139,11 @@ def write_results(pair: EvalPair, results: list[MethodResult], unavailable: list
         for kind, counts in (("true", r.distances.true_counts), ("false", r.distances.false_counts)):
             tables[plots_folder / "distances" / f"{slug(r.method.name)}__{kind}.csv"] = pd.DataFrame(
                 {"distance": centres, "share": counts / max(counts.sum(), 1), "count": counts})
+    tables[folder / "first_correct.csv"] = pd.DataFrame({  # what a mean over seeds needs to resample queries
+        "method": np.repeat([r.method.name for r in results], pair.n_queries),
+        "query": np.tile(np.arange(pair.n_queries), len(results)),
+        "rank": np.concatenate([r.first_correct for r in results]) if results else np.zeros(0, int),
+    })
     gt = [set(p.tolist()) for p in pair.positives]
     tables[folder / "retrievals.csv"] = pd.concat([pd.DataFrame({
         "method": r.method.name,

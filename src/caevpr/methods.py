@@ -30,10 +30,28 @@ class Method:
         return " ".join(x for x in (self.kind, self.backbone, detail) if x)
 
     @property
+    def shape(self) -> str:
+        """A CAE's widths and variant (`128-128-128_c1`, without its seed); a PCA's or projection's dimension."""
+        if self.kind != "cae":
+            return self.config
+        return self.config[len(self.backbone) + 1:].rsplit("_s", 1)[0]
+
+    @property
+    def seed(self) -> int | None:
+        """The training seed of a CAE (`..._s43`); None for methods with nothing trained."""
+        return int(self.config.rsplit("_s", 1)[1]) if self.kind == "cae" else None
+
+    @property
+    def group(self) -> str:
+        """The name without the seed: the CAEs of one configuration trained from several seeds share it, and
+        the report gives their mean and range."""
+        return " ".join(x for x in (self.kind, self.backbone, self.shape) if x)
+
+    @property
     def label(self) -> str:
         """The paper's naming: OursA / OursV (OursE for EfficientNet-Lite), the backbone name for raw maps."""
         if self.kind == "cae":
-            widths, variant = self.config.split("_")[-2:]
+            widths, variant = self.shape.split("_", 1)
             return f"Ours{LETTER.get(self.backbone, 'E')} {widths} {variant} ({self.dim}-d)"
         names = {"raw": "raw", "gem": "GeM", "max": "max-pool", "avg": "avg-pool", "pca": "PCA",
                  "pca_whiten": "PCA-whitened", "netvlad": "NetVLAD", "rp": "random projection"}
@@ -41,7 +59,7 @@ class Method:
 
 
 def cae_methods(P, backbone: str) -> list[Method]:
-    """Every CAE configuration of `train` on `backbone`, with its descriptor dimension at the input size."""
+    """Every CAE configuration of `train` on `backbone` (one per seed), with its descriptor dimension at the input size."""
     from itertools import product
 
     from .backbones import output_shape
@@ -53,9 +71,9 @@ def cae_methods(P, backbone: str) -> list[Method]:
         return []
     _, h, w = output_shape(backbone, P.features.height, P.features.width)
     out = []
-    for d1, d2, d3, v in product(tp.d1, tp.d2, tp.d3, tp.variants):
+    for d1, d2, d3, v, seed in product(tp.d1, tp.d2, tp.d3, tp.variants, tp.seeds):
         gh, gw = encoder_grids((h, w), plan_for((h, w), v))[-1]
-        out.append(Method("cae", backbone, d3 * gh * gw, config=TrainConfig(backbone, d1, d2, d3, v).name))
+        out.append(Method("cae", backbone, d3 * gh * gw, config=TrainConfig(backbone, d1, d2, d3, v, seed).name))
     return out
 
 

@@ -216,7 +216,7 @@ class TrainParams(_Section):
     epochs: int = Field(ge=1, le=10_000)
     batch_size: int = Field(ge=2, le=65_536)
     lr: float = Field(gt=0.0, le=1.0)
-    seed: int = Field(ge=0)
+    seeds: list[int] = Field(min_length=1, description="one CAE per seed of every configuration (the authors': 43)")
     eval_every: int = Field(ge=1, description="validation Recall@1/5 every this many epochs")
     fast: bool = Field(description="bfloat16 autocast for the CAE's forward pass where the hardware has bf16")
     device: Literal["auto", "cpu", "cuda"] = "auto"
@@ -229,6 +229,14 @@ class TrainParams(_Section):
         if bad:
             raise ValueError(f"channel widths must be at least 1, got {bad}")
         return _no_duplicates(f"train.{info.field_name}", v)
+
+    @field_validator("seeds")
+    @classmethod
+    def _seeds(cls, v):
+        bad = [x for x in v if x < 0]
+        if bad:
+            raise ValueError(f"seeds must be at least 0, got {bad}")
+        return _no_duplicates("train.seeds", v)
 
     @field_validator("backbones", "variants")
     @classmethod
@@ -330,12 +338,16 @@ class Params(_Section):
         return self
 
 
+RENAMED = {"train.seed": "replaced by train.seeds, a list (one CAE per seed), e.g. seeds: [43]"}
+
+
 def _format(err: ValidationError, source: str) -> str:
     lines = [f"{source}: {err.error_count()} problem(s):"]
     for e in err.errors():
         key = ".".join(str(x) for x in e["loc"]) or "(top level)"
         if e["type"] == "extra_forbidden":
-            lines.append(f"  - {key}: unknown key (value {e['input']!r}); check its spelling against the stage's section")
+            hint = RENAMED.get(key, "check its spelling against the stage's section")
+            lines.append(f"  - {key}: unknown key (value {e['input']!r}); {hint}")
         elif e["type"] == "missing":
             lines.append(f"  - {key}: required key is missing")
         else:

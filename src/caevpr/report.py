@@ -8,6 +8,7 @@ Every one is labelled with the dataset, backbone, weights and dimension it comes
 from __future__ import annotations
 
 import json
+import re
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -28,6 +29,7 @@ class PairResults:
     pr: pd.DataFrame
     distances: pd.DataFrame
     retrievals: pd.DataFrame
+    first_correct: pd.DataFrame | None = None  # method, query, rank of the first correct match (0: none)
 
     @property
     def label(self) -> str:
@@ -47,23 +49,68 @@ def load(eval_dir: str | Path, plots_dir: str | Path, pair_names: list[str]) -> 
             pr.append(pd.read_csv(plots / "pr" / f"{slug(method)}.csv").assign(method=method))
             t, f = (pd.read_csv(plots / "distances" / f"{slug(method)}__{k}.csv") for k in ("true", "false"))
             dist.append(pd.DataFrame({"method": method, "distance": t["distance"], "true": t["count"], "false": f["count"]}))
+        ranks = folder / "first_correct.csv"
         out[name] = PairResults(name=name, summary=summary, pr=pd.concat(pr), distances=pd.concat(dist),
-                                retrievals=pd.read_csv(folder / "retrievals.csv"))
+                                retrievals=pd.read_csv(folder / "retrievals.csv"),
+                                first_correct=pd.read_csv(ranks) if ranks.is_file() else None)
     return out
 
 
 def scores(results: dict[str, PairResults]) -> pd.DataFrame:
-    """One row per (pair, method) with every saved number."""
+    """One row per (pair, method) with every saved number, and the method's kind, backbone, group (the name
+    without a CAE's seed) and shape (a CAE's `128-128-128_c1`)."""
     rows = []
     for r in results.values():
         for method, m in r.summary["methods"].items():
-            rows.append({"pair": r.name, "Dataset": r.label, "method": method, **m})
+            kind, backbone = method.split(" ")[:2]
+            row = {"pair": r.name, "Dataset": r.label, "method": method, "kind": kind, "backbone": backbone,
+                   "group": re.sub(r"_s\d+$", "", method) if kind == "cae" else method, **m}
+            row["shape"] = row["group"][len(kind) + len(backbone) + 2:]
+            rows.append(row)
+    return pd.DataFrame(rows)
+
+
+AVERAGED = ("AP", "R@")  # the metrics whose range over seeds is shown, and whose interval is recomputed
+
+
+def over_seeds(results: dict[str, PairResults]) -> pd.DataFrame:
+    """`scores` with one row per pair and method group: CAEs of one configuration trained from several seeds
+    become one row with the mean over seeds of every number, `seeds` (how many), `<metric> min`/`max` (the
+    range over seeds) and the 95% interval of the mean over queries (the same queries resampled for every
+    seed, from the saved per-query ranks and top-1 decisions). A single seed's row is as saved."""
+    from . import stats
+
+    s = scores(results)
+    rows = []
+    for (pair, group), g in s.groupby(["pair", "group"], sort=False):
+        row = {**g.iloc[0].to_dict(), "method": group, "seeds": len(g)}
+        if len(g) > 1:
+            r = results[pair]
+            numeric = [c for c in g if pd.api.types.is_numeric_dtype(g[c]) and c not in ("dim", "seed", "seeds")]
+            row.update({c: g[c].mean() for c in numeric})
+            shown = [c for c in g if c.startswith(AVERAGED) and "(" not in c and not c.endswith((" low", " high"))]
+            row.update({f"{c} {k}": getattr(g[c], k)() for c in shown for k in ("min", "max")})
+            if r.first_correct is not None:
+                fc = r.first_correct
+                ranks = np.stack([fc.loc[fc["method"] == m, "rank"].to_numpy() for m in g["method"]])
+                idx = stats.resample_indices(ranks.shape[1])
+                for c in shown:
+                    if c.startswith("R@") and c[2:].isdigit():
+                        iv = stats.seed_mean_interval((ranks > 0) & (ranks <= int(c[2:])), idx=idx)
+                        row[f"{c} low"], row[f"{c} high"] = iv.low, iv.high
+                correct, sim = zip(*(top1(r, m) for m in g["method"]))
+                iv = stats.seed_mean_ap_interval(np.stack(correct), np.stack(sim), idx=idx)
+                row["AP low"], row["AP high"] = iv.low, iv.high
+            else:  # results saved before per-query ranks: no interval rather than a wrong one
+                row.update({c: np.nan for c in row if str(c).endswith((" low", " high"))})
+        rows.append(row)
     return pd.DataFrame(rows)
 
 
 def _bold_best(df: pd.DataFrame, group: str, cols: list[str]) -> pd.DataFrame:
     """The values as text to 3 decimals, the best of each group in bold, and each value's 95% interval
-    (`<col> low`, `<col> high` columns, when present) after it: `0.420 [0.394, 0.446]`."""
+    (`<col> low`, `<col> high` columns, when present) after it: `0.420 [0.394, 0.446]`; a mean over several
+    seeds also gets their range: `0.420 [0.394, 0.446] (seeds 0.410–0.431)`."""
     shown = df.copy()
     for c in cols:
         shown[c] = shown[c].map(lambda v: f"{v:.3f}")
@@ -74,19 +121,25 @@ def _bold_best(df: pd.DataFrame, group: str, cols: list[str]) -> pd.DataFrame:
             ok = df[f"{c} low"].notna()
             shown.loc[ok, c] += " [" + df.loc[ok, f"{c} low"].map("{:.3f}".format) + ", " \
                 + df.loc[ok, f"{c} high"].map("{:.3f}".format) + "]"
-    return shown.drop(columns=[x for x in shown if x.endswith((" low", " high"))])
+        if f"{c} min" in df:
+            many = df[f"{c} min"].notna() & (df.get("seeds", 1) > 1)
+            shown.loc[many, c] += " (seeds " + df.loc[many, f"{c} min"].map("{:.3f}".format) + "–" \
+                + df.loc[many, f"{c} max"].map("{:.3f}".format) + ")"
+    return shown.drop(columns=[x for x in shown if x.endswith((" low", " high", " min", " max"))])
 
 
 def table3(results: dict[str, PairResults], methods: list[str] | None = None) -> tuple[pd.DataFrame, pd.DataFrame]:
     """The paper's Table 3: AP, R@1, R@5, R@10 per pair and method, and a row per method that could not be
     computed saying what it needs. Returns (numbers, Markdown-ready copy with the best value of each pair in
-    bold). AP: recall over correct top-1 decisions (the authors' convention)."""
-    s = scores(results)
+    bold). AP: recall over correct top-1 decisions (the authors' convention). CAEs trained from several seeds:
+    one row, their mean, with a `seeds` column (`over_seeds`)."""
+    s = over_seeds(results)
     if methods is not None:
         s = s[s["method"].isin(methods)]
     cols = ["AP", "R@1", "R@5", "R@10"]
-    bounds = [f"{c} {b}" for c in cols for b in ("low", "high") if f"{c} {b}" in s]
-    t = s[["Dataset", "label", *cols, *bounds]].rename(columns={"label": "Method"}).assign(note="")
+    bounds = [f"{c} {b}" for c in cols for b in ("low", "high", "min", "max") if f"{c} {b}" in s]
+    several = ["seeds"] if (s["seeds"] > 1).any() else []
+    t = s[["Dataset", "label", *several, *cols, *bounds]].rename(columns={"label": "Method"}).assign(note="")
     missing = [{"Dataset": r.label, "Method": m, **{c: np.nan for c in cols}, "note": why}
                for r in results.values() for m, why in r.summary.get("not available", {}).items()]
     t = pd.concat([t, pd.DataFrame(missing)], ignore_index=True) if missing else t.reset_index(drop=True)
@@ -104,40 +157,45 @@ def not_available(results: dict[str, PairResults]) -> pd.DataFrame:
 
 
 def table2(results: dict[str, PairResults], pair: str) -> pd.DataFrame:
-    """The paper's Table 2: the CAE configurations that ran, with d1, d2, d3, c1/c2, dimension and R@1 on `pair`."""
-    s = scores({pair: results[pair]})
-    s = s[s["method"].str.startswith("cae ")]
+    """The paper's Table 2: the CAE configurations that ran, with d1, d2, d3, c1/c2, dimension and R@1 on `pair`
+    (the mean over seeds, and how many, when several were trained)."""
+    s = over_seeds({pair: results[pair]})
+    s = s[s["kind"] == "cae"]
     rows = []
     for _, r in s.iterrows():
-        backbone, widths, variant = r["method"].split(" ")[1], *r["method"].split(" ")[2].rsplit("_", 1)
+        widths, variant = r["shape"].split("_", 1)
         d1, d2, d3 = (int(x) for x in widths.split("-"))
-        rows.append({"Method": r["label"].split(" ")[0], "backbone": backbone, "d1": d1, "d2": d2, "d3": d3,
+        rows.append({"Method": r["label"].split(" ")[0], "backbone": r["backbone"], "d1": d1, "d2": d2, "d3": d3,
                      "c1": "✓" if variant == "c1" else "×", "c2": "✓" if variant.startswith("c2") else "×",
-                     "variant": variant, "Output dimension": r["dim"], "R@1": round(r["R@1"], 3)})
+                     "variant": variant, "Output dimension": r["dim"], "R@1": round(r["R@1"], 3), "seeds": r["seeds"]})
     return pd.DataFrame(rows).sort_values(["backbone", "variant", "d1", "d2", "d3"]).reset_index(drop=True)
 
 
 def figure5(results: dict[str, PairResults], title: str) -> plt.Figure:
     """AP against descriptor dimension: one line per backbone's CAE sweep with 95% intervals over queries as
-    error bars (when saved), baselines as flat lines."""
-    s = scores(results)
-    flat = list(dict.fromkeys(s.loc[~s["method"].str.startswith("cae "), "method"]))
+    error bars (when saved) and, for several seeds, their mean with the range over seeds shaded; baselines as
+    flat lines."""
+    s = over_seeds(results)
+    flat = list(dict.fromkeys(s.loc[s["kind"] != "cae", "method"]))
     colour = {m: plt.cm.tab20(i % 20) for i, m in enumerate(flat)}  # the same baseline: the same colour everywhere
     fig, axes = plt.subplots(1, len(results), figsize=(4.2 * len(results), 3.6), squeeze=False, sharey=True)
     for ax, (name, r) in zip(axes[0], results.items()):
         here = s[s["pair"] == name]
-        cae = here[here["method"].str.startswith("cae ")].copy()
-        cae["backbone"] = cae["method"].str.split(" ").str[1]
-        cae["variant"] = cae["method"].str.rsplit("_", n=1).str[1]
+        cae = here[here["kind"] == "cae"].copy()
+        cae["variant"] = cae["shape"].str.split("_", n=1).str[1]
         for (b, v), g in cae.groupby(["backbone", "variant"]):
             g = g.sort_values("dim")
-            label = f"{g['label'].iloc[0].split(' ')[0]} {v} ({b})"
+            seeds = int(g["seeds"].max())
+            label = f"{g['label'].iloc[0].split(' ')[0]} {v} ({b})" + (f", mean of {seeds} seeds" if seeds > 1 else "")
             if "AP low" in g and g["AP low"].notna().all():
                 err = np.vstack([g["AP"] - g["AP low"], g["AP high"] - g["AP"]]).clip(min=0)
-                ax.errorbar(g["dim"], g["AP"], yerr=err, marker="o", capsize=3, label=label)
+                line = ax.errorbar(g["dim"], g["AP"], yerr=err, marker="o", capsize=3, label=label).lines[0]
             else:
-                ax.plot(g["dim"], g["AP"], marker="o", label=label)
-        for _, row in here[~here["method"].str.startswith("cae ")].iterrows():
+                line, = ax.plot(g["dim"], g["AP"], marker="o", label=label)
+            if seeds > 1 and "AP min" in g:
+                ax.fill_between(g["dim"], g["AP min"], g["AP max"], color=line.get_color(), alpha=0.2, lw=0,
+                                label=f"{label}: range over seeds")
+        for _, row in here[here["kind"] != "cae"].iterrows():
             ax.axhline(row["AP"], ls="--", lw=0.9, c=colour[row["method"]], label=row["label"])
         ax.set_xscale("log", base=2)
         ax.set_xlabel("descriptor dimension")
@@ -256,7 +314,7 @@ def paper_vs_run(results: dict[str, PairResults], pair_datasets: dict[str, str],
     if unknown:
         raise ValueError(f"report.paper_datasets names {unknown}, which are not in the paper's Table 3: {sorted(set(paper['dataset']))}")
     by_dataset = {d: p for p, d in pair_datasets.items() if p in results}
-    run = scores(results)
+    run = over_seeds(results)
     rows = []
     for _, cell in paper.iterrows():
         kind, backbones, what = PAPER_METHODS[cell["method"]]
@@ -265,16 +323,17 @@ def paper_vs_run(results: dict[str, PairResults], pair_datasets: dict[str, str],
         if pair is None:
             why = f"no pair of this run is {cell['dataset']} (see report.paper_datasets)"
         else:
-            here = run[(run["pair"] == pair) & (run["method"].str.split(" ").str[0] == kind)]
-            here = here[here["method"].str.split(" ").str[1].isin(backbones)]
+            here = run[(run["pair"] == pair) & (run["kind"] == kind) & run["backbone"].isin(backbones)]
             if kind == "cae":  # the paper's configuration; 4096-d at its 480x640 input, smaller below it
-                here = here[here["method"].str.endswith("128-128-128_c1")]
+                here = here[here["shape"] == "128-128-128_c1"]
             if here.empty:
                 why = f"this run has no {what}"
             else:
                 found = here.iloc[0]
-                b = found["method"].split(" ")[1]
+                b = found["backbone"]
                 why = f"counterpart: {found['label']} ({weights.get(b, '?')} weights; the paper: {what})"
+                if found["seeds"] > 1:
+                    why += f"; mean of {found['seeds']} seeds"
                 if kind == "cae" and int(found["dim"]) != 4096:
                     why += f"; {int(found['dim'])}-d at this run's input size, 4096-d at the paper's 480x640"
         for metric in ("AP", "R@1", "R@5", "R@10"):
@@ -297,9 +356,10 @@ def top1(r: PairResults, method: str) -> tuple[np.ndarray, np.ndarray]:
 
 
 def comparisons(results: dict[str, PairResults]) -> pd.DataFrame:
-    """Paired tests on the same queries, per pair: every CAE against the raw map of its backbone, against
-    NetVLAD, and against the best PCA-whitening (by AP) of its backbone. R@1: exact McNemar on per-query
-    top-1 correctness; AP: paired bootstrap of the difference (95% interval and two-sided p)."""
+    """Paired tests on the same queries, per pair: every CAE (each seed) against the raw map of its backbone,
+    against NetVLAD, and against the better (by AP) of PCA and PCA-whitening at the CAE's dimension (any
+    dimension when none has it: a PCA is capped at the number of training maps). R@1: exact McNemar on
+    per-query top-1 correctness; AP: paired bootstrap of the difference (95% interval and two-sided p)."""
     from . import stats
 
     rows = []
@@ -309,12 +369,15 @@ def comparisons(results: dict[str, PairResults]) -> pd.DataFrame:
         for cae in (m for m in methods if m.startswith("cae ")):
             backbone = cae.split(" ")[1]
             rivals = [m for m in methods if m == f"raw {backbone}" or m.startswith("netvlad ")]
-            pcas = [m for m in methods if m.startswith(f"pca_whiten {backbone} ")]
-            if pcas:
-                rivals.append(max(pcas, key=lambda m: info[m]["AP"]))
+            pcas = [m for m in methods if m.startswith((f"pca {backbone} ", f"pca_whiten {backbone} "))]
+            same = [m for m in pcas if info[m]["dim"] == info[cae]["dim"]]  # evaluate.equal_dim fits these
+            if same or pcas:
+                rivals.append(max(same or pcas, key=lambda m: info[m]["AP"]))
             for other in rivals:
                 c = stats.compare(*top1(r, cae), *top1(r, other))
-                rows.append({"Dataset": r.label, "A": info[cae]["label"], "B": info[other]["label"],
+                seed = re.search(r"_s(\d+)$", cae)
+                rows.append({"Dataset": r.label, "A": info[cae]["label"], "seed": int(seed[1]) if seed else None,
+                             "B": info[other]["label"],
                              "queries": int(r.summary["queries"]), "A right, B wrong": c.a_only, "B right, A wrong": c.b_only,
                              "R@1 McNemar p": c.mcnemar_p, "AP(A) - AP(B)": c.ap_difference.value,
                              "AP diff low": c.ap_difference.low, "AP diff high": c.ap_difference.high, "AP p": c.ap_p})

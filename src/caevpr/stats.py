@@ -79,6 +79,23 @@ def ap_interval(correct: np.ndarray, scores: np.ndarray, level: float = 0.95, id
     return _interval(average_precision(correct, scores)[0], average_precision(correct[idx], scores[idx]), level)
 
 
+def seed_mean_interval(per_query: np.ndarray, level: float = 0.95, idx: np.ndarray | None = None) -> Interval:
+    """The mean over seeds of a per-query mean (rows: seeds, columns: the same queries) and its interval:
+    the queries are resampled alike for every seed, so the interval is that of the seeds' average."""
+    x = np.atleast_2d(np.asarray(per_query, dtype=np.float64))
+    return mean_interval(x.mean(axis=0), level, idx)
+
+
+def seed_mean_ap_interval(correct: np.ndarray, scores: np.ndarray, level: float = 0.95, idx: np.ndarray | None = None) -> Interval:
+    """The mean over seeds of AP (rows: seeds' top-1 decisions on the same queries) and its interval, each
+    resample drawing the same queries for every seed."""
+    c, s = np.atleast_2d(np.asarray(correct, bool)), np.atleast_2d(np.asarray(scores, np.float64))
+    idx = resample_indices(c.shape[1]) if idx is None else idx
+    value = np.mean([average_precision(ci, si)[0] for ci, si in zip(c, s)])
+    samples = np.mean([average_precision(ci[idx], si[idx]) for ci, si in zip(c, s)], axis=0)
+    return _interval(value, samples, level)
+
+
 @dataclass(frozen=True)
 class Comparison:
     """Method A against method B on the same queries."""

@@ -79,17 +79,18 @@ class Ranks:
 
 @dataclass(frozen=True)
 class TrainConfig:
-    """One configuration of the sweep: backbone and CAE shape."""
+    """One configuration of the sweep: backbone, CAE shape and the seed of its initialisation and sample order."""
 
     backbone: str
     d1: int
     d2: int
     d3: int
     variant: str = "c1"
+    seed: int = 43
 
     @property
     def name(self) -> str:
-        return f"{self.backbone}_{self.d1}-{self.d2}-{self.d3}_{self.variant}"
+        return f"{self.backbone}_{self.d1}-{self.d2}-{self.d3}_{self.variant}_s{self.seed}"
 
 
 @dataclass(frozen=True, eq=False)
@@ -202,6 +203,11 @@ def training_precision(fast: bool, device: torch.device) -> str:
     return "bf16-autocast" if fast and (device.type == "cuda" or bf16_supported()) else "fp32"
 
 
+def shape_of(cfg: TrainConfig) -> dict:
+    """The configuration without its seed (the seed has its own key in a checkpoint's identity)."""
+    return {k: v for k, v in asdict(cfg).items() if k != "seed"}
+
+
 def _save(obj, path: Path) -> None:
     with atomic_write(path) as tmp:
         torch.save(obj, tmp)
@@ -227,12 +233,12 @@ def train(
     processes = getattr(tp, "processes", 1)
     precision = training_precision(tp.fast, ranks.device)
     identity = {
-        "code_version": CODE_VERSION, "config": asdict(cfg), "in_shape": list(train_set.shape), "batch_size": tp.batch_size, "lr": tp.lr,
-        "seed": tp.seed, "precision": precision, "train_maps": train_set.fingerprint(), "val_maps": val_set.fingerprint(),
+        "code_version": CODE_VERSION, "config": shape_of(cfg), "in_shape": list(train_set.shape), "batch_size": tp.batch_size, "lr": tp.lr,
+        "seed": cfg.seed, "precision": precision, "train_maps": train_set.fingerprint(), "val_maps": val_set.fingerprint(),
     }
     if processes > 1:
         identity["processes"] = processes  # per-process BatchNorm statistics (on the CPU) change the weights
-    torch.manual_seed(tp.seed)
+    torch.manual_seed(cfg.seed)
     model = CAE(CAEConfig(tuple(train_set.shape), cfg.d1, cfg.d2, cfg.d3, cfg.variant)).to(ranks.device)
     model = model.to(memory_format=torch.channels_last)  # ~13% faster convolutions on the CPU (bench/train.py)
     opt = torch.optim.Adam(model.parameters(), lr=tp.lr, betas=(0.9, 0.999), weight_decay=0.0)
@@ -275,7 +281,7 @@ def train(
     for epoch in range(start + 1, tp.epochs + 1):
         started = time.perf_counter()
         net.train()
-        order = epoch_order(len(train_set), tp.seed, epoch)
+        order = epoch_order(len(train_set), cfg.seed, epoch)
         total, count = 0.0, 0
         batches = range(0, len(order), tp.batch_size)
         for a in progress_bar(batches, desc=f"{cfg.name} epoch {epoch}/{tp.epochs}", leave=False, disable=not ranks.lead):
@@ -315,6 +321,7 @@ def train(
     evaluated = hist.dropna(subset=["val_r1"])
     summary = {
         "config": cfg.name, "backbone": cfg.backbone, "d1": cfg.d1, "d2": cfg.d2, "d3": cfg.d3, "variant": cfg.variant,
+        "seed": cfg.seed,
         "dim": model.dim, "epochs": int(last["epoch"]), "train_images": len(train_set), "precision": precision,
         "train_loss": float(last["train_loss"]), "val_loss": float(last["val_loss"]),
         "val_r1": float(evaluated["val_r1"].iloc[-1]), "val_r5": float(evaluated["val_r5"].iloc[-1]),
@@ -369,7 +376,7 @@ def launch(processes: int, params_path: str, cfg: TrainConfig, split_dir, featur
     """Train `cfg` in `processes` processes with torchrun (what the train stage does when train.processes > 1)."""
     cmd = [sys.executable, "-m", "torch.distributed.run", "--standalone", f"--nproc_per_node={processes}",
            "-m", "caevpr.train", "--params", str(params_path), "--backbone", cfg.backbone, "--d1", str(cfg.d1),
-           "--d2", str(cfg.d2), "--d3", str(cfg.d3), "--variant", cfg.variant, "--split", str(split_dir),
+           "--d2", str(cfg.d2), "--d3", str(cfg.d3), "--variant", cfg.variant, "--seed", str(cfg.seed), "--split", str(split_dir),
            "--features", str(features_dir), "--models", str(models_dir)]
     print(" ".join(cmd[2:]), flush=True)
     subprocess.run(cmd, check=True)
@@ -387,6 +394,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--d2", type=int, required=True)
     ap.add_argument("--d3", type=int, required=True)
     ap.add_argument("--variant", default="c1")
+    ap.add_argument("--seed", type=int, default=43)
     ap.add_argument("--split", default="data/split")
     ap.add_argument("--features", default="data/features")
     ap.add_argument("--models", default="data/models")
@@ -397,7 +405,7 @@ def main(argv: list[str] | None = None) -> int:
         if cuda:
             torch.cuda.set_device(int(os.environ.get("LOCAL_RANK", 0)))
         dist.init_process_group("nccl" if cuda else "gloo")
-    cfg = TrainConfig(args.backbone, args.d1, args.d2, args.d3, args.variant)
+    cfg = TrainConfig(args.backbone, args.d1, args.d2, args.d3, args.variant, args.seed)
     data = inputs(P, cfg, args.split, args.features)
     result = train(cfg, P.train, data.train_set, data.val_set, data.val_pairs, data.stores, Path(args.models) / cfg.name)
     if dist.is_initialized():
