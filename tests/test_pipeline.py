@@ -135,10 +135,11 @@ def test_adding_a_backbone_computes_only_its_stores(repo):
     p = yaml.safe_load((repo / "params.yaml").read_text())
     p["features"]["backbones"].append({"name": "alexnet", "weights": "random"})
     (repo / "params.yaml").write_text(yaml.safe_dump(p, sort_keys=False))
-    log = dvc(repo, "repro")
+    log = dvc(repo, "repro", "features")
     assert "Running stage 'features'" in log and "Running stage 'split'" not in log
     assert (repo / "data/features/alexnet-256x192/night/maps.npy").is_file()
-    assert "Running stage 'train" not in log  # its stores did not change
+    status = dvc(repo, "status")
+    assert "baselines:" in status and "train@" not in status  # its stores did not change; the baselines' did
     rendered = (repo / "reports/02_features.ipynb").read_text()
     for trav in ("sun_cloud", "night", "autumn", "snow"):
         assert f"reusing complete store {STORE}/{trav}" in rendered  # not recomputed
