@@ -109,6 +109,8 @@ stages:
       - src/caevpr/params.py
       - src/caevpr/train.py
       - src/caevpr/cae.py
+      - src/caevpr/modelcard.py
+      - src/caevpr/landing.py
       - src/caevpr/features.py
       - src/caevpr/retrieval.py
       - src/caevpr/metrics.py

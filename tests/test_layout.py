@@ -120,7 +120,8 @@ def test_the_readme_is_a_front_door():
                     "bash environment/setup.sh && . .venv/bin/activate && python -m pytest"):
         assert command in readme
     linked = {t for k, t in _named_paths(readme) if k == "link"}
-    for page in ("datasets.md", "method.md", "evaluation.md", "results.md", "benchmarks.md", "scaling.md", "reliability.md"):
+    for page in ("datasets.md", "method.md", "evaluation.md", "results.md", "use.md", "benchmarks.md", "scaling.md",
+                 "reliability.md"):
         assert f"docs/{page}" in linked, page
         first = (ROOT / "docs" / page).read_text().split("\n\n")[1]
         assert first.strip(), f"docs/{page} starts with what it answers"

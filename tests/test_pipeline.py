@@ -91,6 +91,50 @@ def test_dvc_plots_show_needs_no_cdn_with_the_projects_template(repo, tmp_path):
     assert "cdn.jsdelivr.net/npm/vega" in (default / "index.html").read_text()  # what the template replaces
 
 
+def test_caevpr_describe_gives_the_evaluations_descriptors_and_match_its_recall(repo, tmp_path):
+    """`caevpr describe` on the images of a test pair, from the image files, through the model card alone:
+    the same descriptors as the evaluation stage computes from the feature store, and `caevpr match` on them
+    the same R@1 as the report; `caevpr info` shows the card and the saved test metrics."""
+    import subprocess
+
+    import h5py
+    import numpy as np
+
+    from caevpr import evaluate, features, methods, params, split
+
+    P = params.load(repo / "params.yaml")
+    s = split.load(repo / "data/split")
+    pair = s.pair("night", "snow", "test")
+    lists = {}
+    for role, trav in (("database", pair.database), ("queries", pair.query)):
+        lists[role] = tmp_path / f"{role}.txt"
+        lists[role].write_text("".join(f"{repo / img}\n" for img in trav.images))
+    run = lambda *a: subprocess.run([sys.executable, "-m", "caevpr", *a], cwd=repo, capture_output=True, text=True)
+    for role, ext in (("database", "npy"), ("queries", "npy"), ("queries", "h5")):
+        out = run("describe", "--model", f"data/models/{CONFIG}", str(lists[role]), "--out", str(tmp_path / f"{role}.{ext}"))
+        assert out.returncode == 0, out.stderr
+    cae = next(m for m in methods.listed(P)[0] if m.kind == "cae" and m.config == CONFIG)
+    ctx, _ = evaluate.load_context(P, [cae], repo / "data/features", repo / "data/baselines", repo / "data/models",
+                                   features.store_names(s))
+    for role, trav in (("database", pair.database), ("queries", pair.query)):
+        want = evaluate.descriptors(cae, ctx, trav).values
+        got = np.load(tmp_path / f"{role}.npy")
+        assert got.shape == want.shape and np.abs(got - want).max() < 1e-5, role
+    names = (tmp_path / "queries.txt").read_text().splitlines()
+    with h5py.File(tmp_path / "queries.h5", "r") as fd:  # hloc's layout: <name>/global_descriptor
+        h5 = np.stack([fd[n]["global_descriptor"][()] for n in names])
+    assert np.array_equal(h5, np.load(tmp_path / "queries.npy"))
+    m = run("match", "--database", str(tmp_path / "database.npy"), "--queries", str(tmp_path / "queries.h5"),
+            "--top", "5", "--out", str(tmp_path / "pairs.txt"), "--pair", "night__snow")
+    assert m.returncode == 0, m.stderr
+    saved = json.loads((repo / "reports/eval/night__snow/metrics.json").read_text())["methods"][cae.name]
+    assert f"R@1 {saved['R@1']:.4f}" in m.stderr and f"R@5 {saved['R@5']:.4f}" in m.stderr, m.stderr
+    assert len((tmp_path / "pairs.txt").read_text().splitlines()) == 5 * pair.n_queries
+    info = json.loads(run("info", "--model", f"data/models/{CONFIG}").stdout)
+    assert info["config"] == CONFIG and info["dim"] == cae.dim and info["weights"] == "imagenet"
+    assert info["test"]["dbNight vs. qSnow"]["R@1"] == round(saved["R@1"], 4) and "R@1 low" in info["test"]["dbNight vs. qSnow"]
+
+
 def test_changing_a_split_parameter_reruns_the_split_and_what_follows_it(repo):
     """Up to the features stage (what follows it reruns by the same rule); then the parameter goes back and
     the split and its stores come out as before, so the later tests find every later stage up to date."""
