@@ -15,6 +15,7 @@ stages:
       - src/caevpr/progress.py
     params:
       - demo
+      - data.root                 # rendered only when data.root is data/demo (else a note: demo.skip)
     outs:
       - data/demo
       - reports/00_demo.ipynb:

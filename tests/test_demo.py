@@ -67,3 +67,16 @@ def test_generate_writes_the_robotcar_sdk_layout(tmp_path):
         steps = np.linalg.norm(np.diff(run.positions, axis=0), axis=1)
         assert np.median(steps) == pytest.approx(15.0, abs=3.0)  # GPS noise of a metre or two
     assert not list(tmp_path.glob(".demo.tmp*"))
+
+
+def test_the_town_is_rendered_only_when_the_run_reads_it(tmp_path):
+    """configs/nordland.yaml reads real data: its demo stage leaves a note, not minutes of rendering."""
+    from caevpr import params
+    from conftest import ROOT
+
+    assert demo.needed(params.load(ROOT / "params.yaml"), "data/demo")
+    nordland = params.load(ROOT / "configs/nordland.yaml")
+    assert not demo.needed(nordland, "data/demo") and not demo.needed(params.load(ROOT / "configs/paper.yaml"), "data/demo")
+    out = tmp_path / "demo"
+    assert demo.skip(out, nordland.data.root) == {"rendered": False, "data.root": nordland.data.root}
+    assert [p.name for p in out.iterdir()] == [demo.SKIPPED] and nordland.data.root in (out / demo.SKIPPED).read_text()

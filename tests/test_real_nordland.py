@@ -33,7 +33,9 @@ def repo(tmp_path_factory):
         p["evaluate"].update(pca_dims=[64], pooling=["gem"])
 
     repo = copy_repo(tmp_path_factory.mktemp("repo"), small, "configs/nordland.yaml")
-    dvc(repo, "repro", "report")  # every stage but the demo town, which real data does not need
+    log = dvc(repo, "repro")  # the whole pipeline: the demo stage only leaves a note (data.root is not the town)
+    rendered = (repo / "reports/00_demo.ipynb").read_text()
+    assert "Running stage 'demo'" in log and "rendering demo town" not in rendered and "'rendered': False" in rendered
     return repo
 
 
@@ -58,3 +60,4 @@ def test_real_nordland_pipeline_gives_real_results(repo):
     for f in ("fig5_ap_vs_dimension", "fig6_distance_distributions", "fig7_precision_recall", "fig4_route_split"):
         assert (repo / f"reports/figures/{f}.png").stat().st_size > 10_000
     assert (repo / "reports/06_report.html").is_file() and (repo / "reports/index.html").is_file()
+    assert [p.name for p in (repo / "data/demo").iterdir()] == ["NOT_RENDERED.txt"]  # no town rendered for nothing

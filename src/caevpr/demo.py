@@ -626,6 +626,23 @@ def drive_seed(seed: int, index: int) -> int:
     return int(np.random.SeedSequence([seed, index]).generate_state(1)[0])
 
 
+SKIPPED = "NOT_RENDERED.txt"
+
+
+def needed(P, out: str | Path) -> bool:
+    """Whether the run reads the demo town: `data.root` is its folder (a configuration for real data, such as
+    configs/nordland.yaml, is not, and gets no town: minutes of rendering for nothing)."""
+    return Path(P.data.root).resolve() == Path(out).resolve()
+
+
+def skip(out: str | Path, root: str) -> dict:
+    """What the demo stage leaves when the run does not read the town: a folder with a note saying why."""
+    with atomic_dir(out) as tmp:
+        (tmp / SKIPPED).write_text(f"The demo town was not rendered: data.root is {root}, not this folder.\n"
+                                   f"Set data.root to {out} (the default params.yaml) to render it.\n")
+    return {"rendered": False, "data.root": root}
+
+
 def generate(p, out: str | Path, workers: int = 2) -> dict:
     """Render every traversal of the `demo` params into `out` in the RobotCar SDK layout (atomically)."""
     world = build_world(p.seed, p.blocks, p.block_m, p.street_m, p.route_m)
