@@ -133,8 +133,11 @@ def fit_all(P, split, features_dir: str | Path, out: str | Path) -> "pd.DataFram
 
             layer = load_netvlad(P.evaluate.netvlad)
             fits.append((NETVLAD_DIM, f"netvlad-pca-{NETVLAD_DIM}", lambda m: layer(torch.from_numpy(m).float()).numpy()))
+        fitted = {}  # dimensions asked for above the number of training maps are all capped to it: fit it once
         for dim, name, transform in fits:
-            pca = fit_pca(maps, dim, transform=transform)
+            key = (min(dim, len(maps)), transform is None)
+            pca = fitted[key] if key in fitted else fit_pca(maps, dim, transform=transform)
+            fitted[key] = pca
             pca.save(pca_path(out, bp.name, name))
             rows.append({"backbone": bp.name, "fit": name, "asked": dim, "components": pca.dim, "training maps": len(maps),
                          "input dimension": pca.components.shape[1],
