@@ -63,6 +63,8 @@ def test_stage_notebooks_are_committed_clean_and_start_at_the_repository_root(pa
     nb = json.loads(path.read_text())
     code = [c for c in nb["cells"] if c["cell_type"] == "code"]
     assert all(not c["outputs"] and c.get("execution_count") is None for c in code), "commit notebooks without outputs"
+    ids = [c.get("id") for c in nb["cells"]]  # nbformat 4.5: every cell has a unique id (else a warning per run)
+    assert all(ids) and len(set(ids)) == len(ids), "every cell needs a unique id"
     assert nb["metadata"]["kernelspec"]["name"] == "caevpr"
     assert "parameters" in code[0]["metadata"].get("tags", [])
     first = "".join(code[1]["source"])
