@@ -15,6 +15,7 @@ stages:
       - src/caevpr/progress.py
     params:
       - demo
+      - data.root                 # rendered only when data.root is data/demo (else a note: demo.skip)
     outs:
       - data/demo
       - reports/00_demo.ipynb:
@@ -109,6 +110,8 @@ stages:
       - src/caevpr/params.py
       - src/caevpr/train.py
       - src/caevpr/cae.py
+      - src/caevpr/modelcard.py
+      - src/caevpr/landing.py
       - src/caevpr/features.py
       - src/caevpr/retrieval.py
       - src/caevpr/metrics.py
