@@ -160,6 +160,9 @@ def test_the_random_projection_is_reproducible_and_keeps_similarities():
     z = rp.project(maps)
     assert z.shape == (6, 512) and np.allclose(np.linalg.norm(z, axis=1), 1, atol=1e-5)
     assert np.array_equal(z, BL.RandomProjection(512).project(maps)) and not np.allclose(z, BL.RandomProjection(512, seed=1).project(maps))
+    streamed = BL.RandomProjection(512)
+    object.__setattr__(streamed, "HOLD_BYTES", 0)  # as for a matrix too big to hold: drawn block by block
+    assert np.allclose(streamed.project(maps), z, atol=1e-5)
     x = maps.reshape(6, -1)
     x = x / np.linalg.norm(x, axis=1, keepdims=True)
     assert np.abs(z @ z.T - x @ x.T).max() < 0.15  # Johnson-Lindenstrauss: cosines kept to about 1/sqrt(512)

@@ -8,6 +8,7 @@ memory stays bounded); `netvlad`: available only with a Pitts30k NetVLAD checkpo
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import lru_cache
 from pathlib import Path
 
 import numpy as np
@@ -73,26 +74,38 @@ class PCAModel:
 @dataclass(frozen=True)
 class RandomProjection:
     """A Gaussian random projection of the L2-normalised raw map to `dim` (then L2-normalised again): the
-    baseline any compression should beat at equal size. The D x dim matrix is never held whole: it is drawn
-    again, block by block of input rows, from (`seed`, block) at every use, so VGG16's 614,400 x 4096 (10 GB in
-    float32) costs BLOCK x dim floats at a time and the same seed always gives the same projection."""
+    baseline any compression should beat at equal size. The D x dim matrix is drawn block by block of input
+    rows from (`seed`, block), so the same seed always gives the same projection. Held whole (and kept for
+    the next call: a pair's database and queries use the same one) when it takes at most `HOLD_BYTES`;
+    larger ones (VGG16's 614,400 x 4096 is 10 GB in float32) are drawn again a block at a time at every use,
+    so they cost BLOCK x dim floats."""
 
     dim: int
     seed: int = 0
 
     BLOCK = 4096
+    HOLD_BYTES = 3 * 2**30
 
-    def matrix_block(self, start: int, rows: int) -> np.ndarray:
-        rng = np.random.default_rng([self.seed, start // self.BLOCK])
-        return rng.standard_normal((rows, self.dim), dtype=np.float32)
+    def matrix_block(self, start: int, rows: int) -> torch.Tensor:
+        g = torch.Generator().manual_seed(int(np.random.SeedSequence([self.seed, start // self.BLOCK]).generate_state(1)[0]))
+        return torch.randn((rows, self.dim), generator=g)  # torch draws normals ~2x faster than numpy
 
     def project(self, maps: np.ndarray) -> np.ndarray:
-        x = _flat_normalised(maps).astype(np.float32)
-        z = np.zeros((len(x), self.dim), np.float32)
-        for a in range(0, x.shape[1], self.BLOCK):
-            b = min(a + self.BLOCK, x.shape[1])
-            z += x[:, a:b] @ self.matrix_block(a, b - a)
-        return l2_normalise(z)
+        x = torch.from_numpy(_flat_normalised(maps).astype(np.float32))
+        d = x.shape[1]
+        if d * self.dim * 4 <= self.HOLD_BYTES:
+            z = x @ _held_matrix(self, d)
+        else:
+            z = torch.zeros((len(x), self.dim))
+            for a in range(0, d, self.BLOCK):
+                b = min(a + self.BLOCK, d)
+                z += x[:, a:b] @ self.matrix_block(a, b - a)
+        return l2_normalise(z.numpy())
+
+
+@lru_cache(maxsize=2)  # the evaluation's two projections (one per CAE size) of one backbone
+def _held_matrix(rp: RandomProjection, d: int) -> torch.Tensor:
+    return torch.cat([rp.matrix_block(a, min(a + rp.BLOCK, d) - a) for a in range(0, d, rp.BLOCK)])
 
 
 def fit_pca(maps, dim: int, batch: int = 512, transform=None) -> PCAModel:
