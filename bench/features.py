@@ -4,13 +4,14 @@ Both paths of one backbone run in the same process on the same images (real phot
 scikit-image, resized to the input resolution), after a warm-up batch, best of 3 rounds taken in turns;
 each backbone gets its own process so that its peak RSS is its own. Speed does not depend on the weights,
 so backbones without offline ImageNet weights run with random ones. `--layers` also splits one batch's time by layer type.
+Beside each speed: the FLOPs per image (torch.utils.flop_counter), the GFLOP/s they make, and their share of
+this machine's convolution limit in the path's precision, measured first in the same run (bench/limits.py).
 Usage: python bench/features.py [--images 16] [--batch 8] [--repeat 3] [--layers]
 """
 from __future__ import annotations
 
 import argparse
 import json
-import platform
 import resource
 import subprocess
 import sys
@@ -52,6 +53,9 @@ def measure(name: str, n: int, batch: int, height: int, width: int, layers: bool
             row[f"{label} img/s"] = max(row.get(f"{label} img/s", 0.0), n / (time.perf_counter() - started))
             row[f"{label} precision"] = prec
     row["ratio"] = row["fast img/s"] / row["fp32 img/s"]
+    from limits import flops
+
+    row["GFLOP/img"] = flops(lambda: features.compute_maps(bb, x[:1], cpu, "fp32")) / 1e9
     row["peak RSS GB"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 2**20
     if layers:
         row["layers"] = layer_times(bb, x[:batch], cpu)
@@ -109,10 +113,10 @@ def main() -> int:
         return 0
 
     import pandas as pd
-    import torch
 
-    from caevpr.features import bf16_supported
+    from limits import limits, machine, share
 
+    lim = limits()
     rows = []
     for name in args.backbones:
         cmd = [sys.executable, __file__, "--child", name, "--images", str(args.images), "--batch", str(args.batch),
@@ -121,14 +125,14 @@ def main() -> int:
         rows.append(json.loads(out.strip().splitlines()[-1]))
         print(f"{name}: done", file=sys.stderr)
     per_layer = [dict(backbone=r["backbone"], **layer) for r in rows for layer in r.pop("layers", [])]
+    for r in rows:  # each path's share of this machine's convolution limit in its precision, measured above
+        for label in ("fp32", "fast"):
+            limit = lim["conv bf16" if r[f"{label} precision"] == "bf16-autocast" else "conv fp32"]
+            r[f"{label} GFLOP/s"] = r[f"{label} img/s"] * r["GFLOP/img"]
+            r[f"{label} share of conv limit"] = share(r[f"{label} GFLOP/s"], limit)
     table = pd.DataFrame(rows).round(2)
-    cpu = platform.processor() or platform.machine()
-    try:
-        cpu = next(line.split(":", 1)[1].strip() for line in open("/proc/cpuinfo") if line.startswith("model name"))
-    except (OSError, StopIteration):
-        pass
     print(f"# feature extraction at {args.height}x{args.width}, {args.images} images, batch {args.batch}, best of {args.repeat} rounds")
-    print(f"# {cpu}, {torch.get_num_threads()} threads, torch {torch.__version__}, native bf16: {bf16_supported()}")
+    print(f"# {machine()}; this machine's limits now (bench/limits.py): " + ", ".join(f"{k} {v:.0f}" for k, v in lim.items()) + " GFLOP/s")
     print(table.to_markdown(index=False))
     if per_layer:
         print(f"\n# one batch of {args.batch}, time by layer type (summed over the trunk's layers of that type)")

@@ -3,6 +3,8 @@ and bf16 autocast with channels_last tensors: what training uses where the CPU h
 
 Both run in this process on the same random maps of the VGG16 grid (512x30x40, d1 = d2 = d3 = 128: the
 paper's OursV), after a warm-up step; speed does not depend on the values. Peak RSS is the process's.
+Beside each speed: FLOPs per sample (forward and backward, torch.utils.flop_counter), the GFLOP/s they make and
+their share of this machine's convolution limit in the path's precision, measured in the same run (bench/limits.py).
 Usage: python bench/train.py [--batch 128] [--steps 2] [--shape 512 30 40]
 """
 from __future__ import annotations
@@ -18,6 +20,7 @@ import torch.nn.functional as F
 
 from caevpr.cae import CAE, CAEConfig
 from caevpr.features import bf16_supported
+from limits import flops, limits, machine, share
 
 
 def train_step(model: CAE, opt, x: torch.Tensor, fast: bool) -> None:
@@ -42,6 +45,7 @@ def main() -> int:
     ap.add_argument("--steps", type=int, default=2)
     ap.add_argument("--shape", type=int, nargs=3, default=[512, 30, 40])
     args = ap.parse_args()
+    lim = limits()  # this machine's limit, in the same run
     torch.manual_seed(0)
     x = torch.randn(args.batch, *args.shape)
     rows = []
@@ -54,16 +58,16 @@ def main() -> int:
         opt = torch.optim.Adam(model.parameters(), lr=1e-3)
         step_time(model, opt, xx, fast)  # warm-up
         seconds = sum(step_time(model, opt, xx, fast) for _ in range(args.steps))
-        rows.append({"path": label, "samples/s": args.batch * args.steps / seconds,
+        step_flops = flops(lambda: train_step(model, opt, xx, fast))  # forward and backward
+        speed = args.batch * args.steps / seconds
+        gf = speed * step_flops / args.batch / 1e9
+        rows.append({"path": label, "samples/s": speed, "GFLOP/sample": step_flops / args.batch / 1e9, "GFLOP/s": gf,
+                     "share of conv limit": share(gf, lim["conv bf16" if fast and bf16_supported() else "conv fp32"]),
                      "peak RSS GB so far": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 2**20})
     table = pd.DataFrame(rows)
     table["ratio"] = table["samples/s"] / table["samples/s"].iloc[0]
-    try:
-        cpu = next(line.split(":", 1)[1].strip() for line in open("/proc/cpuinfo") if line.startswith("model name"))
-    except (OSError, StopIteration):
-        cpu = "unknown CPU"
     print(f"# CAE training step, map {'x'.join(map(str, args.shape))}, batch {args.batch}, {args.steps} steps after a warm-up")
-    print(f"# {cpu}, {torch.get_num_threads()} threads, torch {torch.__version__}, native bf16: {bf16_supported()}")
+    print(f"# {machine()}; this machine's limits now (bench/limits.py): " + ", ".join(f"{k} {v:.0f}" for k, v in lim.items()) + " GFLOP/s")
     print(table.round(2).to_markdown(index=False))
     return 0
 

@@ -100,6 +100,7 @@ evaluate:
   pooling: [gem, max, avg]
   gem_p: 3.0
   pca_dims: [256, 1024, 4096]
+  equal_dim: true            # and a random projection at every CAE's dimension (the PCAs there are above)
   netvlad: datasets/weights/vgg16_netvlad_pitts30k.pth   # the paper's NetVLAD row, PCA-whitened to 4096-d
 
 report:

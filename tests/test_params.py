@@ -140,3 +140,17 @@ def test_the_old_single_seed_key_says_what_replaced_it(raw):
     raw["train"]["seeds"] = [43, 43]
     with pytest.raises(ParamsError, match=r"train.seeds lists \[43\] more than once"):
         parse(raw, "params.yaml")
+
+
+@pytest.mark.parametrize("config", ["params.yaml", "configs/nordland.yaml", "configs/paper.yaml"])
+def test_every_params_key_a_stage_reads_is_in_each_configuration(config):
+    """DVC stops a stage whose `params:` key is missing from params.yaml even where params.py has a default,
+    so every configuration the README offers names each key that dvc.yaml's stages read."""
+    stages = yaml.safe_load((ROOT / "dvc.yaml").read_text())["stages"]
+    keys = {k for s in stages.values() for k in s.get("params", s.get("do", {}).get("params", []))}
+    raw = yaml.safe_load((ROOT / config).read_text())
+    for key in sorted(keys):
+        node = raw
+        for part in key.split("."):
+            assert isinstance(node, dict) and part in node, f"{config}: {key} is missing (dvc.yaml's stages read it)"
+            node = node[part]

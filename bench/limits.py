@@ -1,0 +1,93 @@
+"""This machine's own compute limit, measured now, and a path's share of it.
+
+The machines this project runs on differ (an AMD EPYC with AVX512-BF16 and no AMX, Intel Xeons with AMX or
+with neither), so a speed means little without the limit of the same CPU in the same run: the best fp32 and
+bf16 throughput (GFLOP/s) of a compute-bound convolution shaped like VGG16's conv5 (512 -> 512, 3x3, on
+30x40, batch 8) and of a 4096^3 matmul. FLOPs are counted with `torch.utils.flop_counter` (a multiply-add is
+2 FLOPs), never typed in. The other bench scripts import `limits()`, `flops()` and `machine()`.
+Usage: python bench/limits.py [--repeat 5]
+"""
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from typing import Callable
+
+import torch
+
+
+def machine() -> str:
+    """CPU model, the bf16 hardware it has (AMX / AVX512-BF16 / neither) and the threads torch uses."""
+    model, flags = "unknown CPU", set()
+    try:
+        for line in open("/proc/cpuinfo"):
+            if line.startswith("model name"):
+                model = line.split(":", 1)[1].strip()
+            elif line.startswith("flags"):
+                flags = set(line.split(":", 1)[1].split())
+    except OSError:
+        pass
+    isa = "AMX" if "amx_bf16" in flags else "AVX512-BF16" if "avx512_bf16" in flags else "no native bf16"
+    return f"{model}, {isa}, {torch.get_num_threads()} threads, torch {torch.__version__}"
+
+
+def flops(fn: Callable[[], object]) -> int:
+    """FLOPs of one call of `fn`, counted by torch.utils.flop_counter (convolutions, matmuls and their gradients)."""
+    from torch.utils.flop_counter import FlopCounterMode
+
+    with FlopCounterMode(display=False) as counter:
+        fn()
+    return counter.get_total_flops()
+
+
+def best_seconds(fn: Callable[[], object], repeat: int) -> float:
+    """The fastest of `repeat` timed calls after one warm-up call."""
+    fn()
+    best = float("inf")
+    for _ in range(repeat):
+        t = time.perf_counter()
+        fn()
+        best = min(best, time.perf_counter() - t)
+    return best
+
+
+def gflops(fn: Callable[[], object], repeat: int = 5) -> float:
+    return flops(fn) / best_seconds(fn, repeat) / 1e9
+
+
+def limits(repeat: int = 5) -> dict[str, float]:
+    """GFLOP/s of the conv5-like convolution and the 4096^3 matmul, in fp32 and bf16 (channels_last bf16
+    tensors for the convolution, as the fast path runs it)."""
+    torch.manual_seed(0)
+    conv = torch.nn.Conv2d(512, 512, 3, padding=1).eval().requires_grad_(False)
+    x = torch.randn(8, 512, 30, 40)
+    a, b = torch.randn(4096, 4096), torch.randn(4096, 4096)
+    conv_bf16 = torch.nn.Conv2d(512, 512, 3, padding=1).eval().requires_grad_(False).to(torch.bfloat16, memory_format=torch.channels_last)
+    x_bf16 = x.to(torch.bfloat16).contiguous(memory_format=torch.channels_last)
+    a16, b16 = a.to(torch.bfloat16), b.to(torch.bfloat16)
+    with torch.inference_mode():
+        return {
+            "conv fp32": gflops(lambda: conv(x), repeat),
+            "conv bf16": gflops(lambda: conv_bf16(x_bf16), repeat),
+            "matmul fp32": gflops(lambda: a @ b, repeat),
+            "matmul bf16": gflops(lambda: a16 @ b16, repeat),
+        }
+
+
+def share(path_gflops: float, limit: float) -> str:
+    return f"{100 * path_gflops / limit:.0f}%"
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--repeat", type=int, default=5)
+    args = ap.parse_args()
+    print(f"# {machine()}")
+    for name, value in limits(args.repeat).items():
+        print(f"{name}: {value:.0f} GFLOP/s")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
