@@ -107,7 +107,7 @@ def test_caevpr_describe_gives_the_evaluations_descriptors_and_match_its_recall(
     pair = s.pair("night", "snow", "test")
     lists = {}
     for role, trav in (("database", pair.database), ("queries", pair.query)):
-        lists[role] = tmp_path / f"{role}.txt"
+        lists[role] = tmp_path / f"{role}_images.txt"  # not <out>.txt: describe writes the names there
         lists[role].write_text("".join(f"{repo / img}\n" for img in trav.images))
     run = lambda *a: subprocess.run([sys.executable, "-m", "caevpr", *a], cwd=repo, capture_output=True, text=True)
     for role, ext in (("database", "npy"), ("queries", "npy"), ("queries", "h5")):
@@ -120,7 +120,7 @@ def test_caevpr_describe_gives_the_evaluations_descriptors_and_match_its_recall(
         want = evaluate.descriptors(cae, ctx, trav).values
         got = np.load(tmp_path / f"{role}.npy")
         assert got.shape == want.shape and np.abs(got - want).max() < 1e-5, role
-    names = (tmp_path / "queries.txt").read_text().splitlines()
+    names = (tmp_path / "queries.txt").read_text().splitlines()  # the image list describe wrote beside queries.npy
     with h5py.File(tmp_path / "queries.h5", "r") as fd:  # hloc's layout: <name>/global_descriptor
         h5 = np.stack([fd[n]["global_descriptor"][()] for n in names])
     assert np.array_equal(h5, np.load(tmp_path / "queries.npy"))
