@@ -77,7 +77,7 @@ evaluate:                    # every descriptor scored on every test pair (one D
   raw: true                  # the raw backbone map, flattened and L2-normalised (the paper's AlexNet/VGG16 rows)
   pooling: [gem, max, avg]   # global pooling baselines the paper discusses
   gem_p: 3.0
-  pca_dims: [256, 1024]      # PCA and PCA-whitening fitted on training maps (capped at their number)
+  pca_dims: [256, 1024]      # PCA and PCA-whitening fitted on training maps (capped at their rank, N - 1)
   equal_dim: true            # and at every trained CAE's dimension: baselines of exactly the CAE's size
   netvlad: null              # path of a Pitts30k NetVLAD checkpoint (OpenIBL); null: reported as not available
 

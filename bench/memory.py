@@ -5,8 +5,13 @@ stores of 1k, 4k and 16k EfficientNet-Lite0 maps (112x30x40 float16), filled by 
 (with a cheap stand-in trunk of that output shape: memory does not depend on the weights), one training
 epoch of a small CAE streamed from them, and the evaluation's nearest-neighbour search and distance
 histograms with the store as database and 1000 queries; then the raw VGG16 map (614,400-d float16,
-7,500 database x 1,000 queries). Peak RSS is printed per case, with its ratio to the smallest case.
-Needs ~17 GB of free disk under --dir. Usage: python bench/memory.py [--dir /tmp/caevpr-bench] [--sizes 1000 4000 16000]
+7,500 database x 1,000 queries); then the baselines stage's PCA of VGG16 maps (614,400-d) to 4096
+components: fitted whole on --pca-maps random maps, and at the paper's scale (--paper-pca-maps, 24,000
+training maps, too slow to fit whole on 2 cores: about 7e14 flops for the Gram matrix alone) each of its
+steps at full size, with the Gram and component passes cut to their first 3 blocks of columns (memory
+does not grow with the number of blocks, only time). Peak RSS is printed per case, with its ratio to the
+smallest case. Needs ~22 GB of free disk under --dir (the paper-scale store is a sparse file of zeros).
+Usage: python bench/memory.py [--dir /tmp/caevpr-bench] [--sizes 1000 4000 16000] [--only pca]
 """
 from __future__ import annotations
 
@@ -103,6 +108,35 @@ def case(kind: str, n: int, root: Path) -> dict:
         dbd, qd = retrieval.RawMaps(db, np.arange(len(db))), retrieval.RawMaps(q, np.arange(len(q)))
         retrieval.top_k(qd, dbd, 20, chunk=1024)
         retrieval.distance_histograms(qd, dbd, [np.array([i % len(db)]) for i in range(len(q))], chunk=1024)
+    elif kind == "pca":  # the whole fit, as the baselines stage runs it
+        from caevpr import baselines as BL
+
+        store = _store_with(root / "vgg16-pca", n, VGG16, 4)
+        started = time.perf_counter()
+        BL.fit_pca(T.MapSet.of([(store, np.arange(n))]), 4096, out=root / "pca-4096.npz")
+    elif kind == "pca-paper":  # each step of fit_pca at full size; the two passes over columns cut to 3 blocks
+        from caevpr import baselines as BL
+
+        path = root / "vgg16-paper"
+        path.mkdir(parents=True, exist_ok=True)
+        F._create_npy(path / F.MAPS, (n, *VGG16))  # sparse: reads give zeros, which cost the same memory
+        index = {"version": F.FORMAT_VERSION, "backbone": "bench", "weights": "random", "preprocess": "none",
+                 "height": 0, "width": 0, "precision": "fp32", "dtype": "float16", "shape": [n, *VGG16],
+                 "image_format": "rgb", "images": [f"paper/{i}" for i in range(n)]}
+        (path / F.INDEX).write_text(json.dumps(index))
+        maps = T.MapSet.of([(F.open_store(path), np.arange(n))])
+        columns, k = (lambda a, b: BL._map_columns(maps, a, b)), min(4096, BL.pca_rank(n))
+        blocks = BL._blocks(n, int(np.prod(VGG16)), 2**29)
+        gram = BL._gram(columns, n, blocks[:3], torch.float32)  # the float32 Gram matrix of N > 8192 maps
+        gram.normal_(generator=torch.Generator().manual_seed(0))  # in place: zeros have no spectrum; the solver's
+        # results mean nothing here (the matrix is not symmetric), only its memory and time are measured
+        norms = BL._normalise_and_centre(gram).abs() + 1.0
+        w, u = BL._top_eigen(gram, k, exact_up_to=8192)  # the randomized solver, as fit_pca runs it here
+        del gram
+        coefficients = (u / w.abs().clamp(min=1e-6).sqrt()).float()
+        del u
+        for a, b in blocks[:3]:
+            BL._component_block(columns, a, b, (1.0 / norms).float()[:, None], coefficients)
     return {"case": kind, "maps": n, "seconds": round(time.perf_counter() - started, 1),
             "peak RSS GB": round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 2**20, 2)}
 
@@ -112,6 +146,9 @@ def main() -> int:
     ap.add_argument("--dir", default="/tmp/caevpr-bench")
     ap.add_argument("--sizes", type=int, nargs="+", default=[1000, 4000, 16000])
     ap.add_argument("--vgg16-database", type=int, default=7500)
+    ap.add_argument("--pca-maps", type=int, default=4200)
+    ap.add_argument("--paper-pca-maps", type=int, default=24000)
+    ap.add_argument("--only", choices=["pca"], help="run only the PCA cases")
     ap.add_argument("--case", nargs=2, help=argparse.SUPPRESS)  # internal: run one case in this process
     args = ap.parse_args()
     root = Path(args.dir)
@@ -123,6 +160,8 @@ def main() -> int:
 
     rows = []
     plan = [("prepare", args.vgg16_database)] + [(k, n) for n in args.sizes for k in ("features", "train", "evaluate")] + [("evaluate-vgg16", args.vgg16_database)]
+    pca = [("pca", args.pca_maps), ("pca-paper", args.paper_pca_maps)]
+    plan = pca if args.only == "pca" else plan + pca
     for kind, n in plan:
         out = subprocess.run([sys.executable, __file__, "--dir", str(root), "--case", kind, str(n)],
                              capture_output=True, text=True)
@@ -136,6 +175,8 @@ def main() -> int:
     table = pd.DataFrame(rows)
     smallest = table[table["maps"] == min(args.sizes)].set_index("case")["peak RSS GB"]
     table["ratio to 1k"] = [r["peak RSS GB"] / smallest.get(r["case"], float("nan")) for _, r in table.iterrows()]
+    if args.only:
+        table = table.drop(columns="ratio to 1k")
     print(f"# peak RSS per stage and data size (synthetic data of the real shapes), torch threads: {__import__('torch').get_num_threads()}")
     print(table.round(2).to_markdown(index=False))
     shutil.rmtree(root, ignore_errors=True)

@@ -76,9 +76,8 @@ evaluate:                    # every descriptor scored on every test pair (one D
   raw: true                  # the raw backbone map, flattened and L2-normalised (the paper's AlexNet/VGG16 rows)
   pooling: [gem, max, avg]   # global pooling baselines the paper discusses
   gem_p: 3.0
-  pca_dims: [256, 1024]      # PCA and PCA-whitening fitted on training maps (capped at their number)
-  equal_dim: false           # true: also at the CAE's 4096 (capped at 3576 maps): IncrementalPCA of 134,400-d maps
-                             # to 3576 components needs more than 24 GB (a memory-bounded PCA is issue 18's)
+  pca_dims: [256, 1024]      # PCA and PCA-whitening fitted on training maps (capped at their rank, N - 1)
+  equal_dim: true            # and at the CAE's 4096 (PCA capped at the training maps' rank) and a random projection
   netvlad: null              # path of a Pitts30k NetVLAD checkpoint (OpenIBL); null: reported as not available
 
 

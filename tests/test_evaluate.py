@@ -29,27 +29,46 @@ def test_pooling_by_hand():
         BL.pool(maps, "median")
 
 
-def test_incremental_pca_matches_scikit_learn_pca(tmp_path):
+def test_gram_pca_matches_scikit_learn_pca(tmp_path):
     split, stores = _world(tmp_path)
     maps = T.region_set(split, stores, "train")
-    pca = BL.fit_pca(maps, 5, batch=16)
     flat = maps.read(np.arange(len(maps))).numpy().reshape(len(maps), -1)
     flat /= np.linalg.norm(flat, axis=1, keepdims=True)
-    # the exact reference: svd_solver "auto" picks the unseeded randomized solver here, which made this test
-    # pass or fail by chance
-    ref = PCA(n_components=5, svd_solver="full").fit(flat)
-    whole = BL.fit_pca(maps, 5, batch=len(maps))  # one partial fit: the exact PCA
-    np.testing.assert_allclose(whole.explained_variance, ref.explained_variance_, rtol=1e-3)
-    np.testing.assert_allclose(np.abs(whole.components @ ref.components_.T), np.eye(5), atol=1e-3)
-    # three batches of 16: the incremental estimate, whose last components' variance comes out ~6% low here
-    np.testing.assert_allclose(pca.explained_variance[0], ref.explained_variance_[0], rtol=0.02)
-    np.testing.assert_allclose(pca.explained_variance, ref.explained_variance_, rtol=0.1)
-    np.testing.assert_allclose(pca.components @ pca.components.T, np.eye(5), atol=1e-4)
-    assert BL.fit_pca(maps, 500).dim == len(maps)  # no more components than training maps
-    z = pca.project(flat.reshape(len(maps), *maps.shape), whiten=True)
+    ref = PCA(n_components=5, svd_solver="full").fit(flat)  # the exact reference (svd_solver "auto" is randomized here)
+    d = flat.shape[1]
+    # all columns at once; blocks of 7 columns (the last one short); the randomized eigen solver; through a transform
+    for kw in ({}, {"block_bytes": 4 * len(maps) * 7}, {"exact_up_to": 4}, {"transform": lambda m: 3 * m}):
+        pca = BL.fit_pca(maps, 5, **kw)
+        assert pca.components.shape == (5, d), kw
+        np.testing.assert_allclose(pca.explained_variance, ref.explained_variance_, rtol=1e-4, err_msg=str(kw))
+        np.testing.assert_allclose(np.abs(pca.components @ ref.components_.T), np.eye(5), atol=1e-3, err_msg=str(kw))  # a float32 Gram matrix
+        np.testing.assert_allclose(pca.mean, ref.mean_, atol=1e-6, err_msg=str(kw))
+    # capped at the rank of the centred training maps (N - 1), every component still of unit length
+    full = BL.fit_pca(maps, 500)
+    assert full.dim == len(maps) - 1 == BL.pca_rank(len(maps))
+    np.testing.assert_allclose(full.components @ full.components.T, np.eye(full.dim), atol=1e-4)
+    ref_full = PCA(n_components=len(maps) - 1, svd_solver="full").fit(flat)
+    np.testing.assert_allclose(full.explained_variance, ref_full.explained_variance_, rtol=1e-3, atol=1e-9)
+    # streamed to a file a block at a time, and read back memory-mapped: the same model
+    streamed = BL.fit_pca(maps, 5, out=tmp_path / "p.npz", block_bytes=4 * len(maps) * 7)
+    assert isinstance(streamed.components.base, np.memmap) or isinstance(streamed.components, np.memmap)
+    np.testing.assert_allclose(streamed.components, pca.components, atol=1e-6)
+    np.testing.assert_allclose(streamed.explained_variance, pca.explained_variance, rtol=1e-6)
+    z = streamed.project(flat.reshape(len(maps), *maps.shape), whiten=True)
     np.testing.assert_allclose(np.linalg.norm(z, axis=1), 1.0, rtol=1e-5)
-    pca.save(tmp_path / "p.npz")
-    np.testing.assert_array_equal(BL.PCAModel.load(tmp_path / "p.npz").components, pca.components)
+    np.testing.assert_allclose(np.abs(z), np.abs(pca.project(flat.reshape(len(maps), *maps.shape), whiten=True)), atol=1e-5)
+    pca.save(tmp_path / "q.npz")
+    np.testing.assert_array_equal(BL.PCAModel.load(tmp_path / "q.npz").components, pca.components)
+
+
+def test_randomized_eigen_solver_finds_the_top_eigenpairs():
+    rng = np.random.default_rng(0)
+    basis = np.linalg.qr(rng.normal(size=(300, 300)))[0]
+    spectrum = 0.9 ** np.arange(300)  # a decaying spectrum, as a PCA's is
+    gram = torch.from_numpy(basis @ np.diag(spectrum) @ basis.T)
+    w, u = BL._top_eigen(gram, 10, exact_up_to=100)
+    np.testing.assert_allclose(w.numpy(), spectrum[:10], rtol=1e-6)
+    np.testing.assert_allclose(np.abs(u.numpy().T @ basis[:, :10]), np.eye(10), atol=1e-5)
 
 
 def test_evaluation_and_report_from_saved_results(tmp_path):

@@ -2,18 +2,24 @@
 
 `raw`: the whole map flattened and L2-normalised (the paper's AlexNet/VGG16 rows); `gem`, `max`, `avg`:
 global pooling of the map over H x W (C-d); `pca` / `pca_whiten`: the raw map projected onto principal
-components fitted on training-region maps only (scikit-learn's IncrementalPCA, a batch at a time, so
-memory stays bounded); `netvlad`: available only with a Pitts30k NetVLAD checkpoint.
+components fitted on training-region maps only (an exact PCA through the N x N Gram matrix of the N training
+maps, streamed a block of columns at a time, so memory is bounded by N, not by the maps' dimension);
+`rp`: a Gaussian random projection; `netvlad`: available only with a Pitts30k NetVLAD checkpoint.
 """
 from __future__ import annotations
 
+import os
+import shutil
+import struct
+import zipfile
 from dataclasses import dataclass
 from functools import lru_cache
 from pathlib import Path
+from typing import Callable, Iterator
 
 import numpy as np
 import torch
-from sklearn.decomposition import IncrementalPCA
+from tqdm.auto import tqdm
 
 from .io import atomic_write
 from .methods import NETVLAD_DIM, listed, pca_dimensions, pca_path
@@ -61,14 +67,43 @@ class PCAModel:
         return l2_normalise(z)
 
     def save(self, path: str | Path) -> None:
-        with atomic_write(path) as tmp:
-            with open(tmp, "wb") as fh:
-                np.savez(fh, mean=self.mean, components=self.components, explained_variance=self.explained_variance)
+        _save_npz(path, self.mean, self.explained_variance, iter([self.components.T]), self.components.T.shape)
 
     @classmethod
     def load(cls, path: str | Path) -> "PCAModel":
         with np.load(path) as z:
-            return cls(z["mean"], z["components"], z["explained_variance"])
+            if "components" in z:  # written before the components were streamed
+                return cls(z["mean"], z["components"], z["explained_variance"])
+            mean, explained_variance = z["mean"], z["explained_variance"]
+        return cls(mean, _mapped_member(path, "components_t.npy").T, explained_variance)
+
+
+def _mapped_member(path, name: str) -> np.ndarray:
+    """An uncompressed .npy member of an .npz as a read-only memory map (np.load reads members whole; the
+    transposed components of a VGG16 PCA are 10 GB)."""
+    with zipfile.ZipFile(path) as zf:
+        info = zf.getinfo(name)
+    with open(path, "rb") as fh:
+        fh.seek(info.header_offset + 26)
+        name_len, extra_len = struct.unpack("<HH", fh.read(4))
+        fh.seek(info.header_offset + 30 + name_len + extra_len)
+        np.lib.format.read_magic(fh)
+        shape, fortran, dtype = np.lib.format.read_array_header_1_0(fh)
+        offset = fh.tell()
+    return np.memmap(path, dtype=dtype, mode="r", shape=shape, offset=offset, order="F" if fortran else "C")
+
+
+def _save_npz(path, mean: np.ndarray, explained_variance: np.ndarray, components_t: Iterator[np.ndarray], shape) -> None:
+    """Write a PCA as an .npz (what np.load reads) whose (D, k) `components_t` is streamed in from row blocks, so
+    that the whole matrix (10 GB for 4096 components of a VGG16 map) never has to be in memory at once."""
+    with atomic_write(path) as tmp, zipfile.ZipFile(tmp, "w", allowZip64=True) as zf:
+        with zf.open("components_t.npy", "w", force_zip64=True) as fh:
+            np.lib.format.write_array_header_1_0(fh, {"descr": "<f4", "fortran_order": False, "shape": tuple(shape)})
+            for block in components_t:
+                fh.write(np.ascontiguousarray(block, dtype="<f4").tobytes())
+        for name, array in (("mean", mean), ("explained_variance", explained_variance)):
+            with zf.open(f"{name}.npy", "w", force_zip64=True) as fh:
+                np.lib.format.write_array(fh, np.asarray(array, dtype=np.float32))
 
 
 @dataclass(frozen=True)
@@ -108,23 +143,138 @@ def _held_matrix(rp: RandomProjection, d: int) -> torch.Tensor:
     return torch.cat([rp.matrix_block(a, min(a + rp.BLOCK, d) - a) for a in range(0, d, rp.BLOCK)])
 
 
-def fit_pca(maps, dim: int, batch: int = 512, transform=None) -> PCAModel:
-    """IncrementalPCA of `maps` (a MapSet of training maps) to `dim` components, reading `batch` maps at a time,
-    each batch first turned into descriptors by `transform` if given (e.g. NetVLAD). `dim` is capped at the
-    number of training maps (a PCA has no more components than samples)."""
-    transform = transform or (lambda m: m)
+def pca_rank(n: int) -> int:
+    """The most components a PCA of n samples has: their centred matrix has rank at most n - 1."""
+    return max(n - 1, 1)
+
+
+Columns = Callable[[int, int], np.ndarray]  # (a, b) -> the (N, b - a) float32 columns a..b of the flattened maps
+
+
+def _store_columns(store, rows: np.ndarray, a: int, b: int) -> np.ndarray:
+    """Columns a..b of the flattened maps at `rows` of a FeatureStore, (len(rows), b - a) float16, one read
+    per row (whole rows, when a block is every column, as the store's own reads)."""
+    from .features import DTYPE, MAPS, _data_offset
+
+    per_row = int(np.prod(store.shape[1:]))
+    if a == 0 and b == per_row:
+        return store.read(rows).reshape(len(rows), per_row)
+    size = np.dtype(DTYPE).itemsize
+    out = np.empty((len(rows), b - a), dtype=DTYPE)
+    offset = _data_offset(store.path / MAPS) + a * size
+    with (store.path / MAPS).open("rb", buffering=0) as fh:
+        for i, r in enumerate(rows):
+            out[i] = np.frombuffer(os.pread(fh.fileno(), (b - a) * size, offset + int(r) * per_row * size), dtype=DTYPE)
+    return out
+
+
+def _map_columns(maps, a: int, b: int) -> np.ndarray:
+    """float32 columns a..b of every flattened map of a MapSet, (N, b - a), in sample order."""
+    out = np.empty((len(maps), b - a), dtype=np.float32)
+    for s, store in enumerate(maps.stores):
+        sel = np.flatnonzero(maps.which == s)
+        out[sel] = _store_columns(store, maps.rows[sel], a, b)
+    return out
+
+
+def _column_source(maps, transform) -> tuple[Columns, int, int]:
+    """(columns, N, D) of the training samples: read from the stores a block of columns at a time, or, with
+    a `transform` (NetVLAD), computed once and held in memory (N x its dimension)."""
     n = len(maps)
-    k = min(dim, n)
-    batch = max(batch, k)
-    ipca = IncrementalPCA(n_components=k)
-    starts = list(range(0, n, batch))
-    if len(starts) > 1 and n - starts[-1] < k:  # every partial fit needs at least k samples
-        starts.pop()
-    for i, a in enumerate(starts):
-        b = n if i == len(starts) - 1 else a + batch
-        ipca.partial_fit(_flat_normalised(transform(maps.read(np.arange(a, b)).numpy())))
-    return PCAModel(ipca.mean_.astype(np.float32), ipca.components_.astype(np.float32),
-                    ipca.explained_variance_.astype(np.float32))
+    if transform is None:
+        return (lambda a, b: _map_columns(maps, a, b)), n, int(np.prod(maps.shape))
+    held = np.concatenate([transform(maps.read(np.arange(a, min(a + 256, n))).numpy()).reshape(min(256, n - a), -1)
+                           for a in range(0, n, 256)]).astype(np.float32)
+    return (lambda a, b: held[:, a:b]), n, held.shape[1]
+
+
+def _top_eigen(gram: torch.Tensor, k: int, exact_up_to: int) -> tuple[torch.Tensor, torch.Tensor]:
+    """The k largest eigenvalues (descending) and eigenvectors of a symmetric N x N matrix: exact (float64
+    eigh) up to N = `exact_up_to`; above it a randomized subspace iteration (Halko et al. 2011, 4 power
+    steps, k + 64 vectors) in float32, which holds N^2 + 2 N (k + 64) floats instead of eigh's ~4 N^2 doubles."""
+    n = len(gram)
+    if n <= exact_up_to:
+        w, u = torch.linalg.eigh(gram.double())
+        return w.flip(0)[:k], u.flip(1)[:, :k]
+    g = gram if gram.dtype == torch.float32 else gram.float()
+    q = torch.randn((n, min(n, k + 64)), generator=torch.Generator().manual_seed(0))
+    for _ in range(5):
+        q = torch.linalg.qr(g @ q).Q
+    w, v = torch.linalg.eigh((q.T @ g @ q).double())
+    return w.flip(0)[:k], (q.double() @ v.flip(1)[:, :k])
+
+
+def _blocks(n: int, d: int, block_bytes: int) -> list[tuple[int, int]]:
+    """Column ranges of at most `block_bytes` of float32 for n rows."""
+    width = int(max(1, min(d, block_bytes // (4 * n))))
+    return [(a, min(a + width, d)) for a in range(0, d, width)]
+
+
+def _gram(columns: Columns, n: int, blocks, dtype) -> torch.Tensor:
+    """X X^T of the (N, D) matrix read a block of columns at a time (each block's product in float32)."""
+    gram = torch.zeros((n, n), dtype=dtype)
+    for a, b in tqdm(blocks, desc="PCA Gram matrix", leave=False):
+        x = torch.from_numpy(np.ascontiguousarray(columns(a, b), dtype=np.float32))
+        gram += (x @ x.T).to(dtype)
+    return gram
+
+
+def _normalise_and_centre(gram: torch.Tensor) -> torch.Tensor:
+    """In place: the Gram matrix of the L2-normalised rows, then of those rows centred, (I - 11^T/N) G (I - 11^T/N).
+    Returns the rows' norms."""
+    norms = gram.diagonal().sqrt().clamp(min=1e-12)
+    gram /= norms[:, None]
+    gram /= norms[None, :]
+    centre = gram.mean(dim=1)
+    gram -= centre[:, None]
+    gram -= centre[None, :]
+    gram += centre.mean()
+    return norms
+
+
+def _component_block(columns: Columns, a: int, b: int, inv_norms: torch.Tensor, coefficients: torch.Tensor):
+    """Rows a..b of the transposed components, Xc[:, a:b]^T @ coefficients, and the mean of those columns."""
+    x = torch.from_numpy(np.ascontiguousarray(columns(a, b), dtype=np.float32)).mul_(inv_norms)
+    mu = x.mean(dim=0)
+    return (x.sub_(mu).T @ coefficients).numpy(), mu.numpy()
+
+
+def fit_pca(maps, dim: int, out: str | Path | None = None, transform=None, exact_up_to: int = 8192,
+            block_bytes: int = 2**29) -> PCAModel:
+    """Exact PCA of the L2-normalised flattened `maps` (a MapSet of training maps; each first turned into a
+    descriptor by `transform` if given, e.g. NetVLAD) to `dim` components, capped at the rank (N - 1).
+
+    Through the N x N Gram matrix, since there are far fewer training maps N than dimensions D: one pass
+    over blocks of columns sums it, the norms and centring are applied to it, its top eigenvectors U and
+    eigenvalues L give the components Xc^T U L^-1/2, made in a second pass a block of columns at a time.
+    Memory: the Gram matrix (float64 up to N = `exact_up_to`, then float32) and its eigenvectors (see
+    `_top_eigen`), N x k coefficients, a block of N x w columns (at most `block_bytes`) and w x k of the
+    components; never N x D. With `out`, the components go to that .npz a block at a time, and the returned
+    model reads them memory-mapped; without, they are kept in memory."""
+    columns, n, d = _column_source(maps, transform)
+    k = min(dim, pca_rank(n))
+    blocks = _blocks(n, d, block_bytes)
+    gram = _gram(columns, n, blocks, torch.float64 if n <= exact_up_to else torch.float32)
+    norms = _normalise_and_centre(gram)
+    eigenvalues, u = _top_eigen(gram, k, exact_up_to)
+    del gram
+    eigenvalues = eigenvalues.clamp(min=1e-12)
+    coefficients = (u / eigenvalues.sqrt()).float()  # (N, k): component j = sum_i coefficients[i, j] * centred row i
+    del u
+    inv_norms = (1.0 / norms).float()[:, None]
+    mean = np.empty(d, dtype=np.float32)
+
+    def component_blocks() -> Iterator[np.ndarray]:
+        for a, b in tqdm(blocks, desc=f"PCA-{k} components", leave=False):
+            rows, mean[a:b] = _component_block(columns, a, b, inv_norms, coefficients)
+            yield rows
+
+    explained_variance = (eigenvalues / max(n - 1, 1)).float().numpy()
+    if out is None:
+        components = np.concatenate(list(component_blocks())).T.copy()
+        return PCAModel(mean, components, explained_variance)
+    _save_npz(out, mean, explained_variance, component_blocks(), (d, k))
+    return PCAModel.load(out)
 
 
 def fit_all(P, split, features_dir: str | Path, out: str | Path) -> "pd.DataFrame":
@@ -146,12 +296,15 @@ def fit_all(P, split, features_dir: str | Path, out: str | Path) -> "pd.DataFram
 
             layer = load_netvlad(P.evaluate.netvlad)
             fits.append((NETVLAD_DIM, f"netvlad-pca-{NETVLAD_DIM}", lambda m: layer(torch.from_numpy(m).float()).numpy()))
-        fitted = {}  # dimensions asked for above the number of training maps are all capped to it: fit it once
+        fitted = {}  # dimensions asked for above the rank of the training maps are all capped to it: fit it once
         for dim, name, transform in fits:
-            key = (min(dim, len(maps)), transform is None)
-            pca = fitted[key] if key in fitted else fit_pca(maps, dim, transform=transform)
-            fitted[key] = pca
-            pca.save(pca_path(out, bp.name, name))
+            key, path = (min(dim, pca_rank(len(maps))), transform is None), pca_path(out, bp.name, name)
+            if key in fitted:
+                with atomic_write(path) as tmp:
+                    shutil.copyfile(fitted[key][1], tmp)
+            else:
+                fitted[key] = (fit_pca(maps, dim, out=path, transform=transform), path)
+            pca = fitted[key][0]
             rows.append({"backbone": bp.name, "fit": name, "asked": dim, "components": pca.dim, "training maps": len(maps),
                          "input dimension": pca.components.shape[1],
                          "variance of the first component": float(pca.explained_variance[0])})

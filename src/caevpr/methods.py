@@ -127,7 +127,7 @@ def slug(method_name: str) -> str:
 
 def distinct(methods: list[Method]) -> list[Method]:
     """The methods without repeats of an earlier one's kind, backbone and actual dimension: PCAs asked for
-    at several dimensions above the number of training maps are all capped to the same descriptor, which is
+    at several dimensions above the rank of the training maps (N - 1) are all capped to the same descriptor, which is
     scored (and tabled) once, under the first dimension asked for."""
     seen, out = set(), []
     for m in methods:

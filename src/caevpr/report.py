@@ -358,7 +358,7 @@ def top1(r: PairResults, method: str) -> tuple[np.ndarray, np.ndarray]:
 def comparisons(results: dict[str, PairResults]) -> pd.DataFrame:
     """Paired tests on the same queries, per pair: every CAE (each seed) against the raw map of its backbone,
     against NetVLAD, and against the better (by AP) of PCA and PCA-whitening at the CAE's dimension (any
-    dimension when none has it: a PCA is capped at the number of training maps). R@1: exact McNemar on
+    dimension when none has it: a PCA is capped at the rank of the training maps, N - 1). R@1: exact McNemar on
     per-query top-1 correctness; AP: paired bootstrap of the difference (95% interval and two-sided p)."""
     from . import stats
 
