@@ -7,6 +7,11 @@ from sklearn.metrics import average_precision_score
 from caevpr import stats
 
 
+def _saved(kind: str, backbone: str, label: str, group: str | None = None, seed: int | None = None, **numbers) -> dict:
+    """A method's entry in metrics.json as the evaluation writes it (evaluate.MethodResult.summary)."""
+    name = f"{kind} {backbone}"
+    return {"label": label, "kind": kind, "backbone": backbone, "group": group or name, "seed": seed, **numbers}
+
 def test_all_correct_queries_have_a_zero_width_interval_and_half_correct_ones_a_known_width():
     assert str(stats.mean_interval(np.ones(200))) == "1.000 [1.000, 1.000]"
     half = stats.mean_interval(np.r_[np.ones(500), np.zeros(500)])
@@ -78,16 +83,17 @@ def test_the_reports_comparisons_read_the_saved_top1_decisions():
         for q in range(n):
             rows += [{"method": method, "query": f"q{q}", "rank": 1, "database": "d", "similarity": sim[q], "correct": correct[q]},
                      {"method": method, "query": f"q{q}", "rank": 2, "database": "e", "similarity": -1.0, "correct": False}]
-    summary = {"label": "dbA vs. qB", "queries": n, "methods": {
-        "cae b 4-4-4_c1": {"label": "OursE 4-4-4 c1 (4-d)", "AP": 0.9, "dim": 4}, "raw b": {"label": "b raw", "AP": 0.3, "dim": 100},
-        "pca_whiten b 4": {"label": "b PCA-whitened (4-d)", "AP": 0.5, "dim": 4},
-        "pca b 8": {"label": "b PCA (8-d)", "AP": 0.95, "dim": 8}}}  # better, but not of the CAE's size
+    summary = {"label": "dbA vs. qB", "queries": n, "methods": {  # what evaluate.MethodResult.summary saves
+        "cae b 4-4-4_c1": _saved("cae", "b", "OursE 4-4-4 c1 (4-d)", AP=0.9, dim=4, seed=43),
+        "raw b": _saved("raw", "b", "b raw", AP=0.3, dim=100),
+        "pca_whiten b 4": _saved("pca_whiten", "b", "b PCA-whitened (4-d)", AP=0.5, dim=4),
+        "pca b 8": _saved("pca", "b", "b PCA (8-d)", AP=0.95, dim=8)}}  # better, but not of the CAE's size
     r = report.PairResults("a__b", summary, pd.DataFrame(), pd.DataFrame(), pd.DataFrame(rows))
     t = report.comparisons({"a__b": r})
     assert list(t["B"]) == ["b raw", "b PCA-whitened (4-d)"]
     raw = t.iloc[0]
     assert raw["A right, B wrong"] == ((truth > 0.1) & ~(truth > 0.7)).sum() and raw["B right, A wrong"] == 0
-    assert raw["R@1 McNemar p"] < 1e-6 and raw["AP diff low"] > 0
+    assert raw["R@1 McNemar p"] < 1e-6 and raw["AP diff low"] > 0 and raw["seed"] == 43
 
 
 def test_paper_vs_run_says_whether_the_papers_value_lies_in_the_runs_interval():
@@ -95,7 +101,7 @@ def test_paper_vs_run_says_whether_the_papers_value_lies_in_the_runs_interval():
 
     from caevpr import report
 
-    m = {"label": "vgg16 raw (614400-d)", "dim": 614400}
+    m = _saved("raw", "vgg16", "vgg16 raw (614400-d)", dim=614400)
     for k, (v, lo, hi) in {"AP": (0.75, 0.70, 0.80), "R@1": (0.60, 0.55, 0.65), "R@5": (0.8, 0.7, 0.9),
                            "R@10": (0.9, 0.85, 0.95)}.items():
         m.update({k: v, f"{k} low": lo, f"{k} high": hi})
@@ -160,7 +166,7 @@ def test_a_mean_over_seeds_has_the_seeds_range_and_the_interval_of_the_mean():
         for q in range(n):
             rows.append({"method": name, "query": f"q{q}", "rank": 1, "database": "d", "similarity": sim[seed][q], "correct": r[q] == 1})
         fc.append(pd.DataFrame({"method": name, "query": np.arange(n), "rank": r}))
-        methods[name] = {"label": "OursE 4-4-4 c1 (4-d)", "dim": 4, "R@1": float((r == 1).mean()),
+        methods[name] = {**_saved("cae", "b", "OursE 4-4-4 c1 (4-d)", group="cae b 4-4-4_c1", seed=seed), "dim": 4, "R@1": float((r == 1).mean()),
                          "R@5": float((r > 0).mean()), "R@10": float((r > 0).mean()), "AP": float(stats.average_precision(r == 1, sim[seed])[0]),
                          "R@1 low": 0.0, "R@1 high": 1.0, "AP low": 0.0, "AP high": 1.0}
     res = report.PairResults("a__b", {"label": "dbA vs. qB", "queries": n, "methods": methods}, pd.DataFrame(),

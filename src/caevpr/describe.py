@@ -111,24 +111,26 @@ class Describer:
         self._fn = self._method_fn(method, Path(model_dir), Path(baselines_dir))
 
     def _method_fn(self, method: str, model_dir: Path, baselines_dir: Path):
-        c = self.card
+        """The evaluation's own descriptor function (`evaluate.map_fn`) for `method` on this model's backbone."""
+        from .evaluate import Context, map_fn
+        from .methods import Method
+
+        c, ctx = self.card, Context(stores={})
+        kind, _, dim = method.rpartition("-")
         if method == "cae":
             if not (model_dir / LAST).is_file():
                 raise ModelError(f"{model_dir / LAST}: no trained weights; this model folder is incomplete (dvc repro)")
-            model = load_model(model_dir / LAST, c.in_shape).to(self.device)
-            return lambda m: model.describe(torch.from_numpy(m).float().to(self.device)).cpu().numpy()
-        if method == "raw":
-            return lambda m: baselines._flat_normalised(m).astype(np.float32)
-        if method in baselines.POOLINGS:
-            return lambda m: baselines.pool(m, method)
-        kind, _, dim = method.rpartition("-")
+            ctx.caes[c.config] = load_model(model_dir / LAST, c.in_shape).to(self.device)
+            return map_fn(Method("cae", c.backbone, c.dim, config=c.config), ctx)
+        if method == "raw" or method in baselines.POOLINGS:
+            return map_fn(Method(method, c.backbone, 0), ctx)
         if kind in ("pca", "pca_whiten") and dim.isdigit():
             path = baselines_dir / c.backbone / f"pca-{dim}.npz"
             if not path.is_file():
                 raise ModelError(f"{path}: no fitted PCA for --method {method}; the baselines stage fits those of "
                                  f"evaluate.pca_dims (dvc repro baselines)")
-            pca = baselines.PCAModel.load(path)
-            return lambda m: pca.project(m, whiten=kind == "pca_whiten").astype(np.float32)
+            ctx.pcas[(c.backbone, int(dim))] = baselines.PCAModel.load(path)
+            return map_fn(Method(kind, c.backbone, int(dim), config=dim), ctx)
         raise ValueError(f"--method {method!r}: choose cae, raw, gem, max, avg, pca-<dim> or pca_whiten-<dim>")
 
     def identity(self, images: list[Path]) -> dict:

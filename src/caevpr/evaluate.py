@@ -9,6 +9,7 @@ from __future__ import annotations
 import json
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Callable
 
 import numpy as np
 import pandas as pd
@@ -37,28 +38,38 @@ def _chunked(store: FeatureStore, rows: np.ndarray, fn, chunk: int) -> np.ndarra
     return np.concatenate([fn(store.read(rows[a:a + chunk])) for a in range(0, len(rows), chunk)])
 
 
+def map_fn(method: Method, ctx: Context) -> Callable[[np.ndarray], np.ndarray]:
+    """What turns a batch of backbone maps (N, C, H, W) into the method's (N, dim) float32 descriptors,
+    L2-normalised: the one definition the evaluation and `caevpr describe` both use."""
+    if method.kind == "raw":
+        return lambda m: baselines._flat_normalised(m).astype(np.float32)
+    if method.kind in baselines.POOLINGS:
+        return lambda m: baselines.pool(m, method.kind, ctx.gem_p)
+    if method.kind == "rp":
+        return baselines.RandomProjection(method.dim).project
+    if method.kind in ("pca", "pca_whiten"):
+        pca = ctx.pcas[(method.backbone, int(method.config))]
+        return lambda m: pca.project(m, method.kind == "pca_whiten").astype(np.float32)
+    if method.kind == "cae":
+        model = ctx.caes[method.config]
+        device = next(model.parameters()).device
+        return lambda m: model.describe(torch.from_numpy(m).float().to(device)).cpu().numpy()
+    if method.kind == "netvlad":
+        pca = ctx.pcas[("vgg16", "netvlad")]
+        return lambda m: pca.project(ctx.netvlad(torch.from_numpy(m).float()).numpy(), whiten=True)
+    raise ValueError(f"method {method.name!r} cannot be computed here")
+
+
+CHUNK = {"cae": 256, "netvlad": 64}  # maps per batch where the default chunk would take too much memory
+
+
 def descriptors(method: Method, ctx: Context, traversal) -> retrieval.Descriptors:
     """The method's descriptors of a traversal's images (the raw map is read from the store as needed)."""
     store = ctx.stores[method.backbone][traversal.name]
     rows = store.rows(traversal.images)
     if method.kind == "raw":
         return retrieval.RawMaps(store, rows)
-    if method.kind in baselines.POOLINGS:
-        return retrieval.InMemory(_chunked(store, rows, lambda m: baselines.pool(m, method.kind, ctx.gem_p), ctx.chunk))
-    if method.kind == "rp":
-        rp = baselines.RandomProjection(method.dim)
-        return retrieval.InMemory(_chunked(store, rows, rp.project, ctx.chunk))
-    if method.kind in ("pca", "pca_whiten"):
-        pca = ctx.pcas[(method.backbone, int(method.config))]
-        return retrieval.InMemory(_chunked(store, rows, lambda m: pca.project(m, method.kind == "pca_whiten"), ctx.chunk))
-    if method.kind == "cae":
-        model = ctx.caes[method.config]
-        return retrieval.InMemory(_chunked(store, rows, lambda m: model.describe(torch.from_numpy(m).float()).numpy(), 256))
-    if method.kind == "netvlad":
-        pca = ctx.pcas[("vgg16", "netvlad")]
-        return retrieval.InMemory(_chunked(
-            store, rows, lambda m: pca.project(ctx.netvlad(torch.from_numpy(m).float()).numpy(), whiten=True), 64))
-    raise ValueError(f"method {method.name!r} cannot be computed here")
+    return retrieval.InMemory(_chunked(store, rows, map_fn(method, ctx), CHUNK.get(method.kind, ctx.chunk)))
 
 
 @dataclass

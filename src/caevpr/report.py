@@ -8,7 +8,6 @@ Every one is labelled with the dataset, backbone, weights and dimension it comes
 from __future__ import annotations
 
 import json
-import re
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -61,11 +60,9 @@ def scores(results: dict[str, PairResults]) -> pd.DataFrame:
     without a CAE's seed) and shape (a CAE's `128-128-128_c1`)."""
     rows = []
     for r in results.values():
-        for method, m in r.summary["methods"].items():
-            kind, backbone = method.split(" ")[:2]
-            row = {"pair": r.name, "Dataset": r.label, "method": method, "kind": kind, "backbone": backbone,
-                   "group": re.sub(r"_s\d+$", "", method) if kind == "cae" else method, **m}
-            row["shape"] = row["group"][len(kind) + len(backbone) + 2:]
+        for method, m in r.summary["methods"].items():  # kind, backbone, group and seed as the evaluation saved them
+            row = {"pair": r.name, "Dataset": r.label, "method": method, **m}
+            row["shape"] = row["group"][len(m["kind"]) + len(m["backbone"]) + 2:]
             rows.append(row)
     return pd.DataFrame(rows)
 
@@ -366,17 +363,16 @@ def comparisons(results: dict[str, PairResults]) -> pd.DataFrame:
     for r in results.values():
         methods = list(r.summary["methods"])
         info = r.summary["methods"]
-        for cae in (m for m in methods if m.startswith("cae ")):
-            backbone = cae.split(" ")[1]
-            rivals = [m for m in methods if m == f"raw {backbone}" or m.startswith("netvlad ")]
-            pcas = [m for m in methods if m.startswith((f"pca {backbone} ", f"pca_whiten {backbone} "))]
+        for cae in (m for m in methods if info[m]["kind"] == "cae"):
+            backbone = info[cae]["backbone"]
+            rivals = [m for m in methods if (info[m]["kind"], info[m]["backbone"]) == ("raw", backbone) or info[m]["kind"] == "netvlad"]
+            pcas = [m for m in methods if info[m]["kind"] in ("pca", "pca_whiten") and info[m]["backbone"] == backbone]
             same = [m for m in pcas if info[m]["dim"] == info[cae]["dim"]]  # evaluate.equal_dim fits these
             if same or pcas:
                 rivals.append(max(same or pcas, key=lambda m: info[m]["AP"]))
             for other in rivals:
                 c = stats.compare(*top1(r, cae), *top1(r, other))
-                seed = re.search(r"_s(\d+)$", cae)
-                rows.append({"Dataset": r.label, "A": info[cae]["label"], "seed": int(seed[1]) if seed else None,
+                rows.append({"Dataset": r.label, "A": info[cae]["label"], "seed": info[cae]["seed"],
                              "B": info[other]["label"],
                              "queries": int(r.summary["queries"]), "A right, B wrong": c.a_only, "B right, A wrong": c.b_only,
                              "R@1 McNemar p": c.mcnemar_p, "AP(A) - AP(B)": c.ap_difference.value,
