@@ -12,6 +12,7 @@ def _saved(kind: str, backbone: str, label: str, group: str | None = None, seed:
     name = f"{kind} {backbone}"
     return {"label": label, "kind": kind, "backbone": backbone, "group": group or name, "seed": seed, **numbers}
 
+
 def test_all_correct_queries_have_a_zero_width_interval_and_half_correct_ones_a_known_width():
     assert str(stats.mean_interval(np.ones(200))) == "1.000 [1.000, 1.000]"
     half = stats.mean_interval(np.r_[np.ones(500), np.zeros(500)])
