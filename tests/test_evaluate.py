@@ -191,6 +191,26 @@ def test_the_random_projection_is_reproducible_and_keeps_similarities():
     assert {("rp", 1024), ("rp", 4096)} <= {(m.kind, m.dim) for m in MT.listed(P)[0]}
 
 
+def test_projecting_a_pairs_maps_together_has_the_law_of_one_drawn_gaussian_matrix(tmp_path):
+    split, stores = _world(tmp_path)
+    maps = T.region_set(split, stores, "train")
+    m = maps.read(np.arange(len(maps))).numpy()
+    rp = BL.RandomProjection(16)
+    z = rp.project_together(maps)
+    assert z.shape == (len(maps), 16) and np.allclose(np.linalg.norm(z, axis=1), 1, atol=1e-5)
+    assert np.array_equal(z, BL.RandomProjection(16).project_together(maps))  # one draw per seed
+    # every pair's projected cosine, averaged over 200 seeds, as with a drawn matrix (each within ~3.5 standard
+    # errors, 0.085); sampling with the Gram matrix itself as the root instead of its square root gives 0.5
+    drawn = np.mean([(lambda y: y @ y.T)(BL.RandomProjection(16, seed).project(m)) for seed in range(200)], axis=0)
+    together = np.mean([(lambda y: y @ y.T)(BL.RandomProjection(16, seed).project_together(maps)) for seed in range(200)], axis=0)
+    assert np.abs(drawn - together).max() < 0.15
+    # the evaluation projects a pair's database and queries together when they are fewer maps than the dimension
+    pair = split.pair("day", "night", "test")
+    ctx = E.Context(stores={"synthetic": stores})
+    db, q = E.pair_descriptors(MT.Method("rp", "synthetic", 512, config="512"), ctx, pair)
+    assert db.values.shape == (len(pair.database), 512) and q.values.shape == (pair.n_queries, 512)
+
+
 def test_every_seed_of_a_configuration_is_its_own_method_of_one_group():
     from caevpr import params
 

@@ -138,6 +138,23 @@ class RandomProjection:
         return l2_normalise(z.numpy())
 
 
+    def project_together(self, maps) -> np.ndarray:
+        """The projections of every map of `maps` (a MapSet: a pair's database and queries) by one Gaussian
+        matrix, sampled exactly in distribution without drawing it: each column of X R is N(0, X X^T), and
+        the columns are independent, so X R has the law of L W with L L^T = X X^T (from the N x N Gram
+        matrix, read a block of columns at a time) and W an N x dim Gaussian matrix. N^2 (D + dim) work
+        and N x dim normals instead of D x dim of them: far less when N < dim (the demo's pairs: 299 maps;
+        134,400 x 4096 normals took 18 s there). Deterministic for a seed, but another draw than `project`'s."""
+        n, d = len(maps), int(np.prod(maps.shape))
+        gram = _gram(lambda a, b: _map_columns(maps, a, b), n, _blocks(n, d, 2**29), torch.float64, "projection Gram matrix")
+        norms = gram.diagonal().sqrt().clamp(min=1e-12)
+        gram /= norms[:, None] * norms[None, :]  # the Gram matrix of the L2-normalised rows
+        w, u = torch.linalg.eigh(gram)
+        root = u * w.clamp(min=0).sqrt()  # root @ root.T == gram
+        g = torch.Generator().manual_seed(int(np.random.SeedSequence([self.seed, n]).generate_state(1)[0]))
+        return l2_normalise((root @ torch.randn((n, self.dim), generator=g, dtype=torch.float64)).float().numpy())
+
+
 @lru_cache(maxsize=2)  # the evaluation's two projections (one per CAE size) of one backbone
 def _held_matrix(rp: RandomProjection, d: int) -> torch.Tensor:
     return torch.cat([rp.matrix_block(a, min(a + rp.BLOCK, d) - a) for a in range(0, d, rp.BLOCK)])
@@ -210,10 +227,10 @@ def _blocks(n: int, d: int, block_bytes: int) -> list[tuple[int, int]]:
     return [(a, min(a + width, d)) for a in range(0, d, width)]
 
 
-def _gram(columns: Columns, n: int, blocks, dtype) -> torch.Tensor:
+def _gram(columns: Columns, n: int, blocks, dtype, desc: str = "PCA Gram matrix") -> torch.Tensor:
     """X X^T of the (N, D) matrix read a block of columns at a time (each block's product in float32)."""
     gram = torch.zeros((n, n), dtype=dtype)
-    for a, b in tqdm(blocks, desc="PCA Gram matrix", leave=False):
+    for a, b in tqdm(blocks, desc=desc, leave=False, disable=len(blocks) == 1):
         x = torch.from_numpy(np.ascontiguousarray(columns(a, b), dtype=np.float32))
         gram += (x @ x.T).to(dtype)
     return gram
@@ -265,7 +282,7 @@ def fit_pca(maps, dim: int, out: str | Path | None = None, transform=None, exact
     mean = np.empty(d, dtype=np.float32)
 
     def component_blocks() -> Iterator[np.ndarray]:
-        for a, b in tqdm(blocks, desc=f"PCA-{k} components", leave=False):
+        for a, b in tqdm(blocks, desc=f"PCA-{k} components", leave=False, disable=len(blocks) == 1):
             rows, mean[a:b] = _component_block(columns, a, b, inv_norms, coefficients)
             yield rows
 

@@ -98,8 +98,23 @@ class MethodResult:
         return out
 
 
+def pair_descriptors(method: Method, ctx: Context, pair: EvalPair) -> tuple[retrieval.Descriptors, retrieval.Descriptors]:
+    """(database, queries) descriptors of a pair. A random projection of fewer maps than its dimension is
+    sampled for both at once (`RandomProjection.project_together`), the same law as one drawn matrix."""
+    if method.kind != "rp":
+        return descriptors(method, ctx, pair.database), descriptors(method, ctx, pair.query)
+    from .train import MapSet
+
+    stores = ctx.stores[method.backbone]
+    parts = [(stores[t.name], stores[t.name].rows(t.images)) for t in (pair.database, pair.query)]
+    if sum(len(r) for _, r in parts) > method.dim:  # then drawing the matrix costs less than the Gram matrix
+        return descriptors(method, ctx, pair.database), descriptors(method, ctx, pair.query)
+    z = baselines.RandomProjection(method.dim).project_together(MapSet.of(parts))
+    return retrieval.InMemory(z[:len(parts[0][1])]), retrieval.InMemory(z[len(parts[0][1]):])
+
+
 def evaluate_method(method: Method, ctx: Context, pair: EvalPair, recall_at, keep: int, bins: int) -> MethodResult:
-    db, q = descriptors(method, ctx, pair.database), descriptors(method, ctx, pair.query)
+    db, q = pair_descriptors(method, ctx, pair)
     nn = retrieval.top_k(q, db, max(max(recall_at), keep), chunk=ctx.chunk)
     hit = metrics.correct_matrix(nn, pair.positives)[:, :max(recall_at)]
     return MethodResult(
