@@ -43,20 +43,22 @@ def _fake_backbone():
     return Backbone("efficientnet_lite0", Trunk({"pool": Pool()}), PREPROCESS["inception"], "random:bench")
 
 
-def _store_with(path: Path, n: int, shape, seed: int):
-    """A complete store of n random maps written directly (for the evaluation cases)."""
+def _store_with(path: Path, n: int, shape, seed: int | None):
+    """A complete store of n random maps written directly (for the evaluation cases); with seed None, a sparse
+    file of zeros (nothing written: the paper-scale PCA case, whose memory does not depend on the values)."""
     import numpy as np
 
     from caevpr import features as F
 
     path.mkdir(parents=True, exist_ok=True)
     F._create_npy(path / F.MAPS, (n, *shape))
-    offset, rng = F._data_offset(path / F.MAPS), np.random.default_rng(seed)
-    with (path / F.MAPS).open("r+b") as fh:
-        for a in range(0, n, 256):
-            block = rng.standard_normal((min(256, n - a), *shape), dtype=np.float32).astype(F.DTYPE)
-            fh.seek(offset + a * block[0].nbytes)
-            fh.write(block.tobytes())
+    if seed is not None:
+        offset, rng = F._data_offset(path / F.MAPS), np.random.default_rng(seed)
+        with (path / F.MAPS).open("r+b") as fh:
+            for a in range(0, n, 256):
+                block = rng.standard_normal((min(256, n - a), *shape), dtype=np.float32).astype(F.DTYPE)
+                fh.seek(offset + a * block[0].nbytes)
+                fh.write(block.tobytes())
     index = {"version": F.FORMAT_VERSION, "backbone": "bench", "weights": "random", "preprocess": "none", "height": 0,
              "width": 0, "precision": "fp32", "dtype": "float16", "shape": [n, *shape], "image_format": "rgb",
              "images": [f"{path.name}/{i}" for i in range(n)]}
@@ -117,14 +119,7 @@ def case(kind: str, n: int, root: Path) -> dict:
     elif kind == "pca-paper":  # each step of fit_pca at full size; the two passes over columns cut to 3 blocks
         from caevpr import baselines as BL
 
-        path = root / "vgg16-paper"
-        path.mkdir(parents=True, exist_ok=True)
-        F._create_npy(path / F.MAPS, (n, *VGG16))  # sparse: reads give zeros, which cost the same memory
-        index = {"version": F.FORMAT_VERSION, "backbone": "bench", "weights": "random", "preprocess": "none",
-                 "height": 0, "width": 0, "precision": "fp32", "dtype": "float16", "shape": [n, *VGG16],
-                 "image_format": "rgb", "images": [f"paper/{i}" for i in range(n)]}
-        (path / F.INDEX).write_text(json.dumps(index))
-        maps = T.MapSet.of([(F.open_store(path), np.arange(n))])
+        maps = T.MapSet.of([(_store_with(root / "vgg16-paper", n, VGG16, None), np.arange(n))])  # sparse: zeros
         columns, k = (lambda a, b: BL._map_columns(maps, a, b)), min(4096, BL.pca_rank(n))
         blocks = BL._blocks(n, int(np.prod(VGG16)), 2**29)
         gram = BL._gram(columns, n, blocks[:3], torch.float32)  # the float32 Gram matrix of N > 8192 maps
