@@ -1,6 +1,8 @@
-"""Feature-extraction speed: images/s per backbone, fp32 against the fast path (channels_last + bf16 autocast).
+"""Feature-extraction speed: images/s per backbone, fp32 against the fast path (channels_last + bf16 autocast)
+and the compiled fp32 path (features.compile: torch.compile with freezing, one image at a time; its
+compilation time is shown apart, as `compile s`).
 
-Both paths of one backbone run in the same process on the same images (real photos shipped by
+The paths of one backbone run in the same process on the same images (real photos shipped by
 scikit-image, resized to the input resolution), after a warm-up batch, best of 3 rounds taken in turns;
 each backbone gets its own process so that its peak RSS is its own. Speed does not depend on the weights,
 so backbones without offline ImageNet weights run with random ones. `--layers` also splits one batch's time by layer type.
@@ -18,6 +20,9 @@ import sys
 import time
 
 BACKBONES = ["vgg16", "alexnet", "alexnet_matconvnet", "efficientnet_lite0"]
+# (label, precision, compile): the eager fp32 baseline, the fast path (bf16 autocast where the CPU has bf16,
+# else fp32), and features.compile (the fp32 path through torch.compile, one image at a time)
+PATHS = (("fp32", "fp32", False), ("fast", "fast", False), ("compiled", "fp32", True))
 
 
 def photos(n: int, height: int, width: int):
@@ -43,16 +48,24 @@ def measure(name: str, n: int, batch: int, height: int, width: int, layers: bool
     x = photos(n, height, width)
     cpu = torch.device("cpu")
     row = {"backbone": name, "weights": bb.weights.split(":")[0]}
+    warm_up: dict[str, float] = {}
     for _ in range(repeat):
-        for label, prec in (("fp32", "fp32"), ("fast", features.precision(True, cpu))):
+        for label, prec, compile in PATHS:
+            prec = features.precision(True, cpu) if prec == "fast" else prec
             bb.trunk.to(memory_format=torch.channels_last if prec == "bf16-autocast" else torch.contiguous_format)
-            features.compute_maps(bb, x[:batch], cpu, prec)  # warm-up
+            if label not in warm_up:  # once per path; for the compiled one this is its compilation
+                started = time.perf_counter()
+                features.compute_maps(bb, x[:batch], cpu, prec, compile)
+                warm_up[label] = time.perf_counter() - started
             started = time.perf_counter()
             for i in range(0, n, batch):
-                features.compute_maps(bb, x[i:i + batch], cpu, prec)
+                features.compute_maps(bb, x[i:i + batch], cpu, prec, compile)
             row[f"{label} img/s"] = max(row.get(f"{label} img/s", 0.0), n / (time.perf_counter() - started))
             row[f"{label} precision"] = prec
-    row["ratio"] = row["fast img/s"] / row["fp32 img/s"]
+    for label, _, _ in PATHS:
+        row[f"{label} ratio"] = row[f"{label} img/s"] / row["fp32 img/s"]
+    row["compile s"] = warm_up["compiled"]
+    row.pop("fp32 ratio")
     from limits import flops
 
     row["GFLOP/img"] = flops(lambda: features.compute_maps(bb, x[:1], cpu, "fp32")) / 1e9
@@ -126,7 +139,7 @@ def main() -> int:
         print(f"{name}: done", file=sys.stderr)
     per_layer = [dict(backbone=r["backbone"], **layer) for r in rows for layer in r.pop("layers", [])]
     for r in rows:  # each path's share of this machine's convolution limit in its precision, measured above
-        for label in ("fp32", "fast"):
+        for label, _, _ in PATHS:
             limit = lim["conv bf16" if r[f"{label} precision"] == "bf16-autocast" else "conv fp32"]
             r[f"{label} GFLOP/s"] = r[f"{label} img/s"] * r["GFLOP/img"]
             r[f"{label} share of conv limit"] = share(r[f"{label} GFLOP/s"], limit)

@@ -70,6 +70,7 @@ features:
   batch_size: 16
   workers: 4
   fast: true
+  compile: true              # fp32 CPU path only (CUDA and bf16 run eagerly): VGG16 and AlexNet ~1.25x on 2 cores
   device: auto
   jitter_copies: 0
   backbones:

@@ -54,6 +54,10 @@ def test_store_holds_each_images_map_and_says_what_it_is(tmp_path, lite0):
     np.testing.assert_array_equal(store.read(rows), store.maps[[5, 1, 2]])
     with pytest.raises(KeyError, match="not in the store"):
         store.rows(["elsewhere.png"])
+    # a block of columns of the flattened maps, as the PCA reads them, for rows in any order
+    flat = store.maps.reshape(7, -1)
+    for a, b in ((0, flat.shape[1]), (5, 12), (100, 2688)):
+        np.testing.assert_array_equal(store.read_columns(np.array([6, 0, 3]), a, b), flat[[6, 0, 3], a:b])
     assert not (tmp_path / ".store.partial").exists()
 
 
@@ -155,6 +159,29 @@ def test_bf16_fast_path_agrees_with_fp32(name, weights, max_relative_l2):
     if max_relative_l2 is not None:
         relative = np.linalg.norm(exact - fast, axis=1) / np.linalg.norm(exact, axis=1)
         assert relative.max() < max_relative_l2, relative
+
+
+def test_compiled_backbone_gives_the_eager_maps_and_says_so(tmp_path, lite0, monkeypatch):
+    """features.compile: the fp32 CPU path through torch.compile, one image at a time; the maps equal eager
+    fp32 up to float16 rounding, the store records it (an eager store is stale for it), and without a C++
+    compiler it stops with what to do."""
+    cpu = torch.device("cpu")
+    assert F.compiles(True, "fp32", cpu) and not F.compiles(True, "bf16-autocast", cpu)
+    assert not F.compiles(True, "fp32", torch.device("cuda")) and not F.compiles(False, "fp32", cpu)
+    images = _images(tmp_path / "img", 5)
+    store = F.extract(lite0, images, tmp_path / "store", height=H, width=W, batch_size=2, workers=0, fast=False, compile=True)
+    assert store.index["compiled"] is True
+    batch = torch.stack([F._Images(images, "rgb", H, W)[i][1] for i in range(5)])
+    eager = F.compute_maps(lite0, batch, cpu, "fp32").astype(np.float64)
+    got = store.read(np.arange(5)).astype(np.float64)
+    assert np.linalg.norm(got - eager) / np.linalg.norm(eager) < 1e-3  # float16 rounding: ~1e-4
+    assert not np.array_equal(got, F.compute_maps(lite0, batch * 0, cpu, "fp32", compile=True))
+    with pytest.raises(F.StaleStoreError, match="compiled"):
+        F.open_store(store.path, {**store.index, "compiled": False})
+    F._COMPILED.clear()
+    monkeypatch.setattr(F.shutil, "which", lambda _: None)
+    with pytest.raises(RuntimeError, match="features.compile: false"):
+        F.compute_maps(lite0, batch[:1], cpu, "fp32", compile=True)
 
 
 def test_prune_keeps_only_the_current_stores(tmp_path):

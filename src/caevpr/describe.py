@@ -107,6 +107,8 @@ class Describer:
         self.precision = features.precision(want != "fp32", self.device)
         if self.precision != want:
             print(f"note: the model's maps were made in {want}; this device gives {self.precision}, so descriptors differ slightly")
+        elif c.compiled and not features.compiles(True, self.precision, self.device):
+            print("note: the model's maps were made by the compiled backbone (fp32, CPU); here it runs eagerly, so descriptors differ slightly")
         self.method = method
         self._fn = self._method_fn(method, Path(model_dir), Path(baselines_dir))
 
@@ -172,7 +174,7 @@ class Describer:
                                 num_workers=workers)
             rows = []
             for _, rgb in loader:
-                maps = features.compute_maps(self.backbone, rgb, self.device, self.precision)  # float16, as stored
+                maps = features.compute_maps(self.backbone, rgb, self.device, self.precision, c.compiled)  # float16, as stored
                 rows.append(self._fn(maps))
                 bar.update(len(rgb))
             vectors = np.concatenate(rows).astype(np.float32)

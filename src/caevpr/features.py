@@ -154,7 +154,7 @@ def precision(fast: bool, device: torch.device) -> str:
 
 
 def identity(backbone: Backbone, images: Sequence[str], image_format: str, shape, height: int, width: int, prec: str,
-             jitter: int = 0) -> dict:
+             jitter: int = 0, compiled: bool = False) -> dict:
     """Everything that determines a store's bytes: two stores with equal identities hold the same maps."""
     return {
         "jitter": jitter,
@@ -163,6 +163,7 @@ def identity(backbone: Backbone, images: Sequence[str], image_format: str, shape
         "height": height,
         "width": width,
         "precision": prec,
+        "compiled": compiled,  # torch.compile (features.compile): the same maps to ~2e-6, not the same bytes
         # leading layers the fast path keeps in fp32 (EfficientNet-Lite's first ones): they change the maps
         "fp32_steps": getattr(backbone.trunk, "fp32_steps", 0) if prec != "fp32" else 0,
         "dtype": np.dtype(DTYPE).name,
@@ -204,14 +205,44 @@ class _Images(Dataset):
         return i, rgb
 
 
+def compiles(compile: bool, prec: str, device: torch.device) -> bool:
+    """Whether `features.compile` applies: to the fp32 path on the CPU only (the bf16 path and CUDA run eagerly)."""
+    return compile and prec == "fp32" and device.type == "cpu"
+
+
+_COMPILED: dict[int, object] = {}  # id(trunk) -> its compiled backbone, made once per process
+
+
+def compiled(backbone: Backbone):
+    """The backbone compiled by torch.compile with freezing (inductor folds BatchNorm into the convolutions and
+    fuses the activations): EfficientNet-Lite0 runs ~6x faster on a 2-core CPU (bench/features.py). The first
+    call compiles for ~20-45 s; inductor needs a C++ compiler."""
+    key = id(backbone.trunk)
+    if key not in _COMPILED:
+        from torch._inductor import cpp_builder
+
+        cxx = cpp_builder.get_cpp_compiler() if hasattr(cpp_builder, "get_cpp_compiler") else "g++"
+        if shutil.which(cxx) is None:
+            raise RuntimeError(f"features.compile = true needs a C++ compiler ({cxx}) for torch.compile; install one "
+                               "(apt install g++) or set features.compile: false in params.yaml")
+        _COMPILED[key] = torch.compile(backbone, options={"freezing": True})
+    return _COMPILED[key]
+
+
 @torch.inference_mode()
-def compute_maps(backbone: Backbone, rgb: torch.Tensor, device: torch.device, prec: str) -> np.ndarray:
-    """One batch: uint8 (B, 3, H, W) -> float16 (B, C, h, w) maps on the CPU."""
+def compute_maps(backbone: Backbone, rgb: torch.Tensor, device: torch.device, prec: str, compile: bool = False) -> np.ndarray:
+    """One batch: uint8 (B, 3, H, W) -> float16 (B, C, h, w) maps on the CPU. With `compile` (where `compiles`
+    says it applies) the compiled backbone runs one image at a time: one input shape, so one compilation, and
+    EfficientNet's large early maps of one image stay in cache (batch 8 runs at half the speed)."""
     x = rgb.to(device, non_blocking=True).float()
     fast = prec == "bf16-autocast"
     if fast:
         x = x.contiguous(memory_format=torch.channels_last)
-    out = backbone(x, torch.bfloat16 if fast else None)
+    if compiles(compile, prec, device):
+        net = compiled(backbone)
+        out = torch.cat([net(xi, None) for xi in x.split(1)])
+    else:
+        out = backbone(x, torch.bfloat16 if fast else None)
     return out.float().contiguous().cpu().numpy().astype(DTYPE)
 
 
@@ -232,6 +263,7 @@ def extract(
     batch_size: int = 16,
     workers: int = 2,
     fast: bool = True,
+    compile: bool = False,
     device: str = "auto",
     desc: str = "",
     jitter: int = 0,
@@ -247,12 +279,13 @@ def extract(
     path = Path(path)
     dev = choose_device(device)
     prec = precision(fast, dev)
+    compile = compiles(compile, prec, dev)
     from .backbones import output_shape
 
     shape = output_shape(backbone.name, height, width)
     if min(shape[1:]) < 1:
         raise ValueError(f"features.height x width = {height}x{width} is too small for backbone {backbone.name}")
-    expect = identity(backbone, images, image_format, shape, height, width, prec, jitter)
+    expect = identity(backbone, images, image_format, shape, height, width, prec, jitter, compile)
     if path.exists():
         try:
             store = open_store(path, expect)
@@ -285,7 +318,7 @@ def extract(
     bar = progress(total=n, initial=n - sum(len(b) for b in todo), desc=desc or path.name, unit="img")
     with (partial / MAPS).open("r+b") as fh:
         for idx, rgb in loader:
-            maps = compute_maps(backbone, rgb, dev, prec)
+            maps = compute_maps(backbone, rgb, dev, prec, compile)
             fh.seek(offset + int(idx[0]) * row_bytes)
             fh.write(maps.tobytes())  # plain writes: no resident memory map, memory bounded by the batch
             fh.flush()
@@ -395,7 +428,7 @@ def build(features_params, split, root: str | Path, part: tuple[int, int] | None
             started = time.perf_counter()
             store = extract(
                 backbone, trav.images, path, image_format=trav.image_format, height=fp.height, width=fp.width,
-                batch_size=fp.batch_size, workers=fp.workers, fast=fp.fast, device=fp.device,
+                batch_size=fp.batch_size, workers=fp.workers, fast=fp.fast, compile=fp.compile, device=fp.device,
                 desc=f"{bp.name} {name}", jitter=jitter, part=part,
             )
             seconds = time.perf_counter() - started
@@ -405,6 +438,7 @@ def build(features_params, split, root: str | Path, part: tuple[int, int] | None
             rows.append({
                 "backbone": bp.name, "weights": store.index["weights"], "store": name, "images": len(store),
                 "map (C, H, W)": "x".join(map(str, store.shape[1:])), "precision": store.index["precision"],
+                "compiled": store.index.get("compiled", False),
                 "MB": round((path / MAPS).stat().st_size / 2**20, 1), "seconds": round(seconds, 1),
                 "images/s": round(len(store) / seconds, 2) if seconds > 1 else None,
             })

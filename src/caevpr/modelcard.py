@@ -46,6 +46,7 @@ class ModelCard:
     validation: dict  # the train stage's validation Recall@1/5 (and the untrained encoder's, the raw map's)
     commit: str
     format: int = FORMAT
+    compiled: bool = False  # the maps were made by the compiled backbone (features.compile); older cards: eager
 
     @property
     def method(self) -> str:
@@ -93,7 +94,7 @@ def of_training(cfg, P, store_index: dict, summary: dict, commit: str) -> ModelC
                   "batch_size": P.train.batch_size, "lr": P.train.lr, "precision": summary["precision"]},
         validation={k: summary[k] for k in ("val_r1", "val_r5", "untrained_val_r1", "raw_val_r1", "raw_val_r5",
                                             "best_epoch", "best_val_r1")},
-        commit=commit,
+        commit=commit, compiled=store_index.get("compiled", False),
     )
 
 

@@ -181,6 +181,10 @@ class FeaturesParams(_Section):
     batch_size: int = Field(ge=1, le=4096)
     workers: int = Field(ge=0, le=64, description="DataLoader processes decoding images")
     fast: bool = Field(description="channels_last + bfloat16 autocast where the hardware has bf16")
+    compile: bool = Field(
+        default=True,
+        description="torch.compile the backbone on the fp32 CPU path, one image at a time (needs a C++ compiler)",
+    )
     device: Literal["auto", "cpu", "cuda"] = "auto"
     jitter_copies: int = Field(
         default=0, ge=0, le=20,

@@ -128,7 +128,8 @@ class MapSet:
         """Identity of the samples (store weights, images and rows), for checking a checkpoint is resumable."""
         h = hashlib.sha256()
         for s in self.stores:
-            h.update(json.dumps([s.index["weights"], s.index["precision"], s.index["images"]]).encode())
+            h.update(json.dumps([s.index["weights"], s.index["precision"], s.index.get("compiled", False),
+                                 s.index["images"]]).encode())
         h.update(self.which.tobytes() + self.rows.tobytes())
         return h.hexdigest()[:16]
 
