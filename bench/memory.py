@@ -125,7 +125,8 @@ def case(kind: str, n: int, root: Path) -> dict:
         gram = BL._gram(columns, n, blocks[:3], torch.float32)  # the float32 Gram matrix of N > 8192 maps
         gram.normal_(generator=torch.Generator().manual_seed(0))  # in place: zeros have no spectrum; the solver's
         # results mean nothing here (the matrix is not symmetric), only its memory and time are measured
-        norms = BL._normalise_and_centre(gram).abs() + 1.0
+        norms = BL._normalise(gram).abs() + 1.0
+        BL._centre(gram)
         w, u = BL._top_eigen(gram, k, exact_up_to=8192)  # the randomized solver, as fit_pca runs it here
         del gram
         coefficients = (u / w.abs().clamp(min=1e-6).sqrt()).float()

@@ -137,7 +137,6 @@ class RandomProjection:
                 z += x[:, a:b] @ self.matrix_block(a, b - a)
         return l2_normalise(z.numpy())
 
-
     def project_together(self, maps) -> np.ndarray:
         """The projections of every map of `maps` (a MapSet: a pair's database and queries) by one Gaussian
         matrix, sampled exactly in distribution without drawing it: each column of X R is N(0, X X^T), and
@@ -147,8 +146,7 @@ class RandomProjection:
         134,400 x 4096 normals took 18 s there). Deterministic for a seed, but another draw than `project`'s."""
         n, d = len(maps), int(np.prod(maps.shape))
         gram = _gram(lambda a, b: _map_columns(maps, a, b), n, _blocks(n, d, 2**29), torch.float64, "projection Gram matrix")
-        norms = gram.diagonal().sqrt().clamp(min=1e-12)
-        gram /= norms[:, None] * norms[None, :]  # the Gram matrix of the L2-normalised rows
+        _normalise(gram)
         w, u = torch.linalg.eigh(gram)
         root = u * w.clamp(min=0).sqrt()  # root @ root.T == gram
         g = torch.Generator().manual_seed(int(np.random.SeedSequence([self.seed, n]).generate_state(1)[0]))
@@ -168,29 +166,12 @@ def pca_rank(n: int) -> int:
 Columns = Callable[[int, int], np.ndarray]  # (a, b) -> the (N, b - a) float32 columns a..b of the flattened maps
 
 
-def _store_columns(store, rows: np.ndarray, a: int, b: int) -> np.ndarray:
-    """Columns a..b of the flattened maps at `rows` of a FeatureStore, (len(rows), b - a) float16, one read
-    per row (whole rows, when a block is every column, as the store's own reads)."""
-    from .features import DTYPE, MAPS, _data_offset
-
-    per_row = int(np.prod(store.shape[1:]))
-    if a == 0 and b == per_row:
-        return store.read(rows).reshape(len(rows), per_row)
-    size = np.dtype(DTYPE).itemsize
-    out = np.empty((len(rows), b - a), dtype=DTYPE)
-    offset = _data_offset(store.path / MAPS) + a * size
-    with (store.path / MAPS).open("rb", buffering=0) as fh:
-        for i, r in enumerate(rows):
-            out[i] = np.frombuffer(os.pread(fh.fileno(), (b - a) * size, offset + int(r) * per_row * size), dtype=DTYPE)
-    return out
-
-
 def _map_columns(maps, a: int, b: int) -> np.ndarray:
     """float32 columns a..b of every flattened map of a MapSet, (N, b - a), in sample order."""
     out = np.empty((len(maps), b - a), dtype=np.float32)
     for s, store in enumerate(maps.stores):
         sel = np.flatnonzero(maps.which == s)
-        out[sel] = _store_columns(store, maps.rows[sel], a, b)
+        out[sel] = store.read_columns(maps.rows[sel], a, b)
     return out
 
 
@@ -236,17 +217,20 @@ def _gram(columns: Columns, n: int, blocks, dtype, desc: str = "PCA Gram matrix"
     return gram
 
 
-def _normalise_and_centre(gram: torch.Tensor) -> torch.Tensor:
-    """In place: the Gram matrix of the L2-normalised rows, then of those rows centred, (I - 11^T/N) G (I - 11^T/N).
-    Returns the rows' norms."""
+def _normalise(gram: torch.Tensor) -> torch.Tensor:
+    """In place: the Gram matrix of the rows L2-normalised. Returns the rows' norms."""
     norms = gram.diagonal().sqrt().clamp(min=1e-12)
     gram /= norms[:, None]
     gram /= norms[None, :]
+    return norms
+
+
+def _centre(gram: torch.Tensor) -> None:
+    """In place: the Gram matrix of the rows centred, (I - 11^T/N) G (I - 11^T/N)."""
     centre = gram.mean(dim=1)
     gram -= centre[:, None]
     gram -= centre[None, :]
     gram += centre.mean()
-    return norms
 
 
 def _component_block(columns: Columns, a: int, b: int, inv_norms: torch.Tensor, coefficients: torch.Tensor):
@@ -272,7 +256,8 @@ def fit_pca(maps, dim: int, out: str | Path | None = None, transform=None, exact
     k = min(dim, pca_rank(n))
     blocks = _blocks(n, d, block_bytes)
     gram = _gram(columns, n, blocks, torch.float64 if n <= exact_up_to else torch.float32)
-    norms = _normalise_and_centre(gram)
+    norms = _normalise(gram)
+    _centre(gram)
     eigenvalues, u = _top_eigen(gram, k, exact_up_to)
     del gram
     eigenvalues = eigenvalues.clamp(min=1e-12)

@@ -12,6 +12,7 @@ from __future__ import annotations
 import argparse
 import fcntl
 import json
+import logging
 import os
 import shutil
 import sys
@@ -108,6 +109,20 @@ class FeatureStore:
                 buf = os.pread(fh.fileno(), nbytes * count, offset + int(start) * nbytes)
                 out[order[i:j + 1]] = np.frombuffer(buf, dtype=DTYPE).reshape(count, *self.shape[1:])
                 i = j + 1
+        return out
+
+    def read_columns(self, rows: np.ndarray, a: int, b: int) -> np.ndarray:
+        """Columns a..b of the flattened maps at `rows`, (len(rows), b - a) float16, one plain read per row:
+        how a PCA reads a block of columns of maps too large to hold (whole rows go through `read`)."""
+        per_row = int(np.prod(self.shape[1:]))
+        if a == 0 and b == per_row:
+            return self.read(rows).reshape(len(rows), per_row)
+        size = np.dtype(DTYPE).itemsize
+        out = np.empty((len(rows), b - a), dtype=DTYPE)
+        offset = _data_offset(self.path / MAPS) + a * size
+        with (self.path / MAPS).open("rb", buffering=0) as fh:
+            for i, r in enumerate(np.asarray(rows, dtype=np.int64)):
+                out[i] = np.frombuffer(os.pread(fh.fileno(), (b - a) * size, offset + int(r) * per_row * size), dtype=DTYPE)
         return out
 
 
@@ -225,6 +240,7 @@ def compiled(backbone: Backbone):
         if shutil.which(cxx) is None:
             raise RuntimeError(f"features.compile = true needs a C++ compiler ({cxx}) for torch.compile; install one "
                                "(apt install g++) or set features.compile: false in params.yaml")
+        logging.getLogger("torch.utils.cpp_extension").setLevel(logging.ERROR)  # "no CUDA runtime": moot on the CPU
         _COMPILED[key] = torch.compile(backbone, options={"freezing": True})
     return _COMPILED[key]
 
