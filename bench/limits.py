@@ -10,6 +10,7 @@ Usage: python bench/limits.py [--repeat 5]
 from __future__ import annotations
 
 import argparse
+import copy
 import sys
 import time
 from typing import Callable
@@ -58,7 +59,8 @@ def gflops(fn: Callable[[], object], repeat: int = 5) -> float:
 
 def limits(repeat: int = 5) -> dict[str, float]:
     """GFLOP/s of the conv5-like convolution and the 4096^3 matmul, in fp32 and bf16 (channels_last bf16
-    tensors for the convolution, as the fast path runs it)."""
+    tensors for the convolution, as the fast path runs it; fp32 the better of the two layouts, since the
+    compiled fp32 path runs channels_last)."""
     torch.manual_seed(0)
     conv = torch.nn.Conv2d(512, 512, 3, padding=1).eval().requires_grad_(False)
     x = torch.randn(8, 512, 30, 40)
@@ -66,9 +68,10 @@ def limits(repeat: int = 5) -> dict[str, float]:
     conv_bf16 = torch.nn.Conv2d(512, 512, 3, padding=1).eval().requires_grad_(False).to(torch.bfloat16, memory_format=torch.channels_last)
     x_bf16 = x.to(torch.bfloat16).contiguous(memory_format=torch.channels_last)
     a16, b16 = a.to(torch.bfloat16), b.to(torch.bfloat16)
+    conv_cl, x_cl = copy.deepcopy(conv).to(memory_format=torch.channels_last), x.contiguous(memory_format=torch.channels_last)
     with torch.inference_mode():
         return {
-            "conv fp32": gflops(lambda: conv(x), repeat),
+            "conv fp32": max(gflops(lambda: conv(x), repeat), gflops(lambda: conv_cl(x_cl), repeat)),
             "conv bf16": gflops(lambda: conv_bf16(x_bf16), repeat),
             "matmul fp32": gflops(lambda: a @ b, repeat),
             "matmul bf16": gflops(lambda: a16 @ b16, repeat),
