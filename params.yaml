@@ -49,7 +49,7 @@ features:                    # backbone maps of every image the split uses, cach
   batch_size: 16
   workers: 2                 # processes decoding images while the model runs
   fast: true                 # channels_last + bf16 autocast where the CPU/GPU has bf16 (false: fp32)
-  compile: true              # fp32 on the CPU: torch.compile the backbone, one image at a time (~6x for EfficientNet-Lite0; needs g++)
+  compile: true              # fp32 on the CPU: torch.compile the backbone, one image at a time (EfficientNet-Lite0 5.2x in bench/features.py; needs g++)
   device: auto               # cuda when visible, else cpu
   jitter_copies: 0           # k > 0: also cache k colour-jittered copies of every training image (authors' code; not the paper)
   backbones:                 # name: vgg16 | alexnet | alexnet_matconvnet | efficientnet_lite0/1/2

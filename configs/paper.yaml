@@ -70,7 +70,7 @@ features:
   batch_size: 16
   workers: 4
   fast: true
-  compile: true              # fp32 CPU path only (CUDA and bf16 run eagerly): VGG16 and AlexNet ~1.25x on 2 cores
+  compile: true              # fp32 CPU path only (CUDA and bf16 run eagerly): VGG16 1.3-1.6x, AlexNet 1.3x in bench/features.py
   device: auto
   jitter_copies: 0
   backbones:
