@@ -179,7 +179,9 @@ def test_compiled_backbone_gives_the_eager_maps_and_says_so(tmp_path, lite0, mon
     with pytest.raises(F.StaleStoreError, match="compiled"):
         F.open_store(store.path, {**store.index, "compiled": False})
     F._COMPILED.clear()
-    monkeypatch.setattr(F.shutil, "which", lambda _: None)
+    from torch._inductor import config
+
+    monkeypatch.setattr(config.cpp, "cxx", (None, "no-such-g++"))  # what torch searches when $CXX names none there
     with pytest.raises(RuntimeError, match="features.compile: false"):
         F.compute_maps(lite0, batch[:1], cpu, "fp32", compile=True)
 

@@ -230,16 +230,17 @@ _COMPILED: dict[int, object] = {}  # id(trunk) -> its compiled backbone, made on
 
 def compiled(backbone: Backbone):
     """The backbone compiled by torch.compile with freezing (inductor folds BatchNorm into the convolutions and
-    fuses the activations): EfficientNet-Lite0 runs ~6x faster on a 2-core CPU (bench/features.py). The first
+    fuses the activations): EfficientNet-Lite0 runs about 5x faster on a 2-core CPU (bench/features.py). The first
     call compiles for ~20-45 s; inductor needs a C++ compiler."""
     key = id(backbone.trunk)
     if key not in _COMPILED:
-        from torch._inductor import cpp_builder
+        from torch._inductor import config, cpp_builder
 
-        cxx = cpp_builder.get_cpp_compiler() if hasattr(cpp_builder, "get_cpp_compiler") else "g++"
-        if shutil.which(cxx) is None:
-            raise RuntimeError(f"features.compile = true needs a C++ compiler ({cxx}) for torch.compile; install one "
-                               "(apt install g++) or set features.compile: false in params.yaml")
+        try:
+            cpp_builder.get_cpp_compiler()  # runs `<compiler> --version` for each of config.cpp.cxx ($CXX, else g++)
+        except Exception as err:  # torch's InvalidCxxCompiler, which names no way out
+            raise RuntimeError(f"features.compile = true needs a C++ compiler ({config.cpp.cxx[-1]}) for torch.compile; "
+                               "install one (apt install g++) or set features.compile: false in params.yaml") from err
         logging.getLogger("torch.utils.cpp_extension").setLevel(logging.ERROR)  # "no CUDA runtime": moot on the CPU
         _COMPILED[key] = torch.compile(backbone, options={"freezing": True})
     return _COMPILED[key]
@@ -249,7 +250,7 @@ def compiled(backbone: Backbone):
 def compute_maps(backbone: Backbone, rgb: torch.Tensor, device: torch.device, prec: str, compile: bool = False) -> np.ndarray:
     """One batch: uint8 (B, 3, H, W) -> float16 (B, C, h, w) maps on the CPU. With `compile` (where `compiles`
     says it applies) the compiled backbone runs one image at a time: one input shape, so one compilation, and
-    EfficientNet's large early maps of one image stay in cache (batch 8 runs at half the speed)."""
+    EfficientNet's large early maps of one image stay in cache (in trials, batches of 2 ran at half the speed and batches of 8 at a third)."""
     x = rgb.to(device, non_blocking=True).float()
     fast = prec == "bf16-autocast"
     if fast:
