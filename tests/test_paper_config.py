@@ -44,18 +44,27 @@ CONFIGS = [f"{b}-128-128-{d3}-{v}-43" for b in ("alexnet", "vgg16") for d3 in D3
 
 @pytest.fixture(scope="module")
 def world(tmp_path_factory) -> Path:
-    """Every dataset of the paper's configuration, in its layout, and the NetVLAD checkpoint."""
-    root = tmp_path_factory.mktemp("datasets")
+    return make_world(tmp_path_factory.mktemp("datasets"), shared("nordland_trimmed"))
+
+
+def make_world(root: Path, nordland: Path | None) -> Path:
+    """Every dataset of the paper's configuration under `root`, in its layout, and the NetVLAD checkpoint.
+    `nordland`: the real frames to link in place; None writes smooth random frames of their size and names
+    instead (bench/miniature.py, which times this miniature where ../shared is not beside the repository)."""
     town = params.DemoParams(seed=7, blocks=5, block_m=60.0, street_m=14.0, route_m=600.0, frame_m=10.0,
                              width=96, height=72, gps_noise_m=1.5,
                              traversals=[{"name": n, "condition": LOOK[c]} for n, c in RUNS.items()])
     demo.generate(town, root / "robotcar")
     _authors_layout(root / "robotcar", root / "robotcar_authors")
-    source = shared("nordland_trimmed")
+    rng = np.random.default_rng(5)
     for season in ("summer", "winter"):
         (root / "nordland" / season).mkdir(parents=True)
         for n in NORDLAND_FRAMES:
-            (root / "nordland" / season / f"images-{n:05d}.png").symlink_to(source / season / f"images-{n:05d}.png")
+            frame = root / "nordland" / season / f"images-{n:05d}.png"
+            if nordland is None:
+                cv2.imwrite(str(frame), smooth_rgb(rng, 32, 64))  # 64x32, 3 channels: as the real frames
+            else:
+                frame.symlink_to(nordland / season / frame.name)
     _uacampus(root / "uacampus")
     (root / "weights").mkdir()
     torch.manual_seed(0)
