@@ -234,11 +234,11 @@ def compiled(backbone: Backbone):
     call compiles for ~20-45 s; inductor needs a C++ compiler."""
     key = id(backbone.trunk)
     if key not in _COMPILED:
-        from torch._inductor import config, cpp_builder
+        from torch._inductor import config, cpp_builder, exc
 
         try:
             cpp_builder.get_cpp_compiler()  # runs `<compiler> --version` for each of config.cpp.cxx ($CXX, else g++)
-        except Exception as err:  # torch's InvalidCxxCompiler, which names no way out
+        except exc.InvalidCxxCompiler as err:  # torch's own error names no way out
             raise RuntimeError(f"features.compile = true needs a C++ compiler ({config.cpp.cxx[-1]}) for torch.compile; "
                                "install one (apt install g++) or set features.compile: false in params.yaml") from err
         logging.getLogger("torch.utils.cpp_extension").setLevel(logging.ERROR)  # "no CUDA runtime": moot on the CPU
