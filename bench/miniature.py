@@ -9,31 +9,19 @@ Usage: python bench/miniature.py [--keep DIR]
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 import tempfile
 import time
 from pathlib import Path
 
-import pandas as pd
 import torch
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path[:0] = [str(ROOT / "tests"), str(Path(__file__).parent)]
 from conftest import SHARED_DATA, copy_repo, dvc  # noqa: E402
 from limits import machine  # noqa: E402
+from stages import by_stage, stage_seconds  # noqa: E402
 from test_paper_config import _miniature, make_world  # noqa: E402 (the test's miniature, not a copy of it)
-
-GROUPS = {"01": "split", "02": "features", "03": "training", "04": "PCA baselines", "05": "evaluation", "06": "report"}
-
-
-def stage_seconds(repo: Path) -> pd.DataFrame:
-    """Seconds of every rendered stage notebook, and the group (split, features, training, ...) it belongs to."""
-    rows = [{"notebook": nb.stem, "group": GROUPS.get(nb.stem[:2], nb.stem),
-             "seconds": json.loads(nb.read_text())["metadata"]["papermill"]["duration"]}
-            for nb in sorted((repo / "reports").glob("0*.ipynb"))]
-    return pd.DataFrame(rows)
-
 
 def run(work: Path) -> None:
     """Build the miniature's datasets and repository copy under `work`, run it, print the figures."""
@@ -45,12 +33,11 @@ def run(work: Path) -> None:
     started = time.perf_counter()
     dvc(repo, "repro", "report")  # every stage but the demo town, which this configuration does not read
     total = time.perf_counter() - started
-    seconds = stage_seconds(repo)
+    seconds = stage_seconds(repo / "reports")
     device = (f"{torch.cuda.get_device_name(0)}, host " if torch.cuda.is_available() else "CPU ") + machine()
     print(f"# paper miniature (tests/test_paper_config.py), dvc repro on {device}; Nordland frames: "
           f"{'real' if nordland.is_dir() else 'random stand-ins'}")
-    print(seconds.groupby("group", sort=False)["seconds"].agg(["sum", "count"])
-          .rename(columns={"sum": "seconds", "count": "notebooks"}).round(1).to_markdown())
+    print(by_stage(seconds).to_markdown())
     print(f"\ndvc repro, wall: {total:.0f} s (stage notebooks: {seconds['seconds'].sum():.0f} s)")
 
 

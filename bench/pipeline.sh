@@ -1,26 +1,39 @@
 #!/usr/bin/env bash
-# Time the default pipeline: `dvc repro` from a fresh clone (after set-up, so the environment is not timed),
+# Time a whole pipeline run: `dvc repro` from a fresh clone (after set-up, so the environment is not timed),
 # then a second, no-op `dvc repro`, then each stage from its rendered notebook (papermill's duration).
-# Usage: bash bench/pipeline.sh [clone folder, default /tmp/caevpr-pipeline-bench]
+# --config applies a configuration of the cloned commit first (python -m caevpr.config); --rev clones that
+# commit instead of HEAD, so two commits can be timed back to back on one machine (issue 18:
+# `--config configs/nordland.yaml --rev OLD`, then the same with --rev NEW).
+# The clone is DIR/repo with DIR/shared linked to this checkout's ../shared, which configurations read.
+# Usage: bash bench/pipeline.sh [--config configs/nordland.yaml] [--rev COMMIT] [DIR, default /tmp/caevpr-pipeline-bench]
 set -euo pipefail
 cd "$(dirname "$0")/.."
 src=$PWD
-dst=${1:-/tmp/caevpr-pipeline-bench}
-rm -rf "$dst" && git clone -q "$src" "$dst" && cd "$dst"
+config= rev=HEAD
+while [[ $# -gt 0 && $1 == --* ]]; do
+  case $1 in
+    --config) config=$2; shift 2 ;;
+    --rev) rev=$2; shift 2 ;;
+    *) echo "bench/pipeline.sh: unknown option $1 (see the usage line at the top of this script)" >&2; exit 2 ;;
+  esac
+done
+dir=${1:-/tmp/caevpr-pipeline-bench}
+rm -rf "$dir" && mkdir -p "$dir"
+[[ -e $src/../shared ]] && ln -s "$(cd "$src/../shared" && pwd)" "$dir/shared"
+git clone -q "$src" "$dir/repo" && cd "$dir/repo" && git checkout -q "$rev"
+[[ -z $config || -f $config ]] || { echo "bench/pipeline.sh: no configuration file $config at $rev" >&2; exit 2; }
 rm -rf reports/* dvc.lock                       # the committed results: make the run compute everything
-ln -s "$src/.venv" .venv 2>/dev/null || bash environment/setup.sh
+if [[ -d $src/.venv ]]; then ln -s "$src/.venv" .venv; else bash environment/setup.sh; fi
 . .venv/bin/activate
-export PYTHONPATH=$dst/src                      # this clone's code, whichever checkout the venv was made in
-t0=$(date +%s.%N); dvc repro >/tmp/caevpr-pipeline-bench.log 2>&1; t1=$(date +%s.%N)
+export PYTHONPATH=$dir/repo/src                 # this clone's code, whichever checkout the venv was made in
+[[ -z $config ]] || python -m caevpr.config "$config"
+log=$dir/repro.log
+t0=$(date +%s.%N); dvc repro >"$log" 2>&1 || { tail -20 "$log"; exit 1; }; t1=$(date +%s.%N)
 dvc repro >/dev/null 2>&1; t2=$(date +%s.%N)
-python - "$t0" "$t1" "$t2" <<'PY'
-import json, pathlib, sys
-t0, t1, t2 = map(float, sys.argv[1:])
-print(f"# default pipeline on {open('/proc/cpuinfo').read().split('model name')[1].split(':')[1].splitlines()[0].strip()}")
-print(f"| run | seconds | minutes |\n|---|---|---|")
-print(f"| dvc repro (all stages) | {t1 - t0:.0f} | {(t1 - t0) / 60:.1f} |")
-print(f"| dvc repro again (no-op) | {t2 - t1:.1f} | |")
-print("\n| stage notebook | seconds |\n|---|---|")
-for nb in sorted(pathlib.Path("reports").glob("0*.ipynb")):
-    print(f"| {nb.stem} | {json.loads(nb.read_text())['metadata']['papermill']['duration']:.0f} |")
-PY
+echo "# ${config:-the default pipeline} at $(git rev-parse --short HEAD) on $(PYTHONPATH="$src/bench" python -c 'from limits import machine; print(machine())')"
+echo "| run | seconds | minutes |"
+echo "|---|---|---|"
+awk -v a="$t0" -v b="$t1" 'BEGIN { printf "| dvc repro (all stages) | %.0f | %.1f |\n", b - a, (b - a) / 60 }'
+awk -v a="$t1" -v b="$t2" 'BEGIN { printf "| dvc repro again (no-op) | %.1f | |\n", b - a }'
+echo
+python "$src/bench/stages.py" reports
