@@ -18,6 +18,9 @@ while [[ $# -gt 0 && $1 == --* ]]; do
   esac
 done
 dir=${1:-/tmp/caevpr-pipeline-bench}
+if [[ -d $dir && -n $(ls -A "$dir") && ! -d $dir/repo ]]; then  # only an earlier run of this script is removed
+  echo "bench/pipeline.sh: $dir exists and is not an earlier bench folder (no repo/ in it); name another DIR" >&2; exit 2
+fi
 rm -rf "$dir" && mkdir -p "$dir"
 [[ -e $src/../shared ]] && ln -s "$(cd "$src/../shared" && pwd)" "$dir/shared"
 git clone -q "$src" "$dir/repo" && cd "$dir/repo" && git checkout -q "$rev"
