@@ -4,7 +4,9 @@ The machines this project runs on differ (an AMD EPYC with AVX512-BF16 and no AM
 with neither), so a speed means little without the limit of the same CPU in the same run: the best fp32 and
 bf16 throughput (GFLOP/s) of a compute-bound convolution shaped like VGG16's conv5 (512 -> 512, 3x3, on
 30x40, batch 8) and of a 4096^3 matmul. FLOPs are counted with `torch.utils.flop_counter` (a multiply-add is
-2 FLOPs), never typed in. The other bench scripts import `limits()`, `flops()` and `machine()`.
+2 FLOPs), never typed in. The bf16 limits are measured only where bf16 is native (AMX or AVX512-BF16): elsewhere
+the fast paths run fp32, and torch's bf16 fallback measures nothing they use (on an AVX2-only AMD EPYC one
+4096^3 bf16 matmul did not finish in 5 minutes). The other bench scripts import `limits()`, `flops()` and `machine()`.
 Usage: python bench/limits.py [--repeat 5]
 """
 from __future__ import annotations
@@ -58,24 +60,25 @@ def gflops(fn: Callable[[], object], repeat: int = 5) -> float:
 
 
 def limits(repeat: int = 5) -> dict[str, float]:
-    """GFLOP/s of the conv5-like convolution and the 4096^3 matmul, in fp32 and bf16 (channels_last bf16
-    tensors for the convolution, as the fast path runs it; fp32 the better of the two layouts, since the
-    compiled fp32 path runs channels_last)."""
+    """GFLOP/s of the conv5-like convolution and the 4096^3 matmul, in fp32 and, where bf16 is native, bf16
+    (channels_last bf16 tensors for the convolution, as the fast path runs it; fp32 the better of the two
+    layouts, since the compiled fp32 path runs channels_last)."""
+    from caevpr.features import bf16_supported  # the test the fast paths make
+
     torch.manual_seed(0)
     conv = torch.nn.Conv2d(512, 512, 3, padding=1).eval().requires_grad_(False)
     x = torch.randn(8, 512, 30, 40)
     a, b = torch.randn(4096, 4096), torch.randn(4096, 4096)
-    conv_bf16 = torch.nn.Conv2d(512, 512, 3, padding=1).eval().requires_grad_(False).to(torch.bfloat16, memory_format=torch.channels_last)
-    x_bf16 = x.to(torch.bfloat16).contiguous(memory_format=torch.channels_last)
-    a16, b16 = a.to(torch.bfloat16), b.to(torch.bfloat16)
     conv_cl, x_cl = copy.deepcopy(conv).to(memory_format=torch.channels_last), x.contiguous(memory_format=torch.channels_last)
     with torch.inference_mode():
-        return {
-            "conv fp32": max(gflops(lambda: conv(x), repeat), gflops(lambda: conv_cl(x_cl), repeat)),
-            "conv bf16": gflops(lambda: conv_bf16(x_bf16), repeat),
-            "matmul fp32": gflops(lambda: a @ b, repeat),
-            "matmul bf16": gflops(lambda: a16 @ b16, repeat),
-        }
+        fp32 = {"conv fp32": max(gflops(lambda: conv(x), repeat), gflops(lambda: conv_cl(x_cl), repeat)),
+                "matmul fp32": gflops(lambda: a @ b, repeat)}
+        if not bf16_supported():
+            return fp32
+        conv_bf16 = copy.deepcopy(conv).to(torch.bfloat16, memory_format=torch.channels_last)
+        x_bf16 = x.to(torch.bfloat16).contiguous(memory_format=torch.channels_last)
+        a16, b16 = a.to(torch.bfloat16), b.to(torch.bfloat16)
+        return {**fp32, "conv bf16": gflops(lambda: conv_bf16(x_bf16), repeat), "matmul bf16": gflops(lambda: a16 @ b16, repeat)}
 
 
 def share(path_gflops: float, limit: float) -> str:
@@ -87,8 +90,11 @@ def main() -> int:
     ap.add_argument("--repeat", type=int, default=5)
     args = ap.parse_args()
     print(f"# {machine()}")
-    for name, value in limits(args.repeat).items():
+    measured = limits(args.repeat)
+    for name, value in measured.items():
         print(f"{name}: {value:.0f} GFLOP/s")
+    if "conv bf16" not in measured:
+        print("bf16: not measured (no native bf16 here, so the fast paths run fp32)")
     return 0
 
 
