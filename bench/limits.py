@@ -6,7 +6,7 @@ bf16 throughput (GFLOP/s) of a compute-bound convolution shaped like VGG16's con
 30x40, batch 8) and of a 4096^3 matmul. FLOPs are counted with `torch.utils.flop_counter` (a multiply-add is
 2 FLOPs), never typed in. The bf16 limits are measured only where bf16 is native (AMX or AVX512-BF16): elsewhere
 the fast paths run fp32, and torch's bf16 fallback measures nothing they use (on an AVX2-only AMD EPYC one
-4096^3 bf16 matmul did not finish in 5 minutes). The other bench scripts import `limits()`, `flops()` and `machine()`.
+4096^3 bf16 matmul did not finish in 5 minutes in a one-off trial). The other bench scripts import `limits()`, `flops()` and `machine()`.
 Usage: python bench/limits.py [--repeat 5]
 """
 from __future__ import annotations
