@@ -19,20 +19,20 @@ from typing import Callable
 
 import torch
 
+from caevpr.features import bf16_supported  # the test the fast paths make
+
 
 def machine() -> str:
-    """CPU model, the bf16 hardware it has (AMX / AVX512-BF16 / neither) and the threads torch uses."""
-    model, flags = "unknown CPU", set()
+    """CPU model, the bf16 hardware torch finds (AMX / AVX512-BF16 / neither, the probes the fast paths use),
+    its vector ISA and the threads torch uses."""
+    model = "unknown CPU"
     try:
-        for line in open("/proc/cpuinfo"):
-            if line.startswith("model name"):
-                model = line.split(":", 1)[1].strip()
-            elif line.startswith("flags"):
-                flags = set(line.split(":", 1)[1].split())
-    except OSError:
+        model = next(line.split(":", 1)[1].strip() for line in open("/proc/cpuinfo") if line.startswith("model name"))
+    except (OSError, StopIteration):
         pass
-    isa = "AMX" if "amx_bf16" in flags else "AVX512-BF16" if "avx512_bf16" in flags else "no native bf16"
-    return f"{model}, {isa}, {torch.get_num_threads()} threads, torch {torch.__version__}"
+    amx = getattr(torch.cpu, "_is_amx_tile_supported", lambda: False)()
+    isa = "AMX" if amx else "AVX512-BF16" if bf16_supported() else "no native bf16"
+    return f"{model}, {isa}, {torch.backends.cpu.get_cpu_capability()}, {torch.get_num_threads()} threads, torch {torch.__version__}"
 
 
 def flops(fn: Callable[[], object]) -> int:
@@ -63,8 +63,6 @@ def limits(repeat: int = 5) -> dict[str, float]:
     """GFLOP/s of the conv5-like convolution and the 4096^3 matmul, in fp32 and, where bf16 is native, bf16
     (channels_last bf16 tensors for the convolution, as the fast path runs it; fp32 the better of the two
     layouts, since the compiled fp32 path runs channels_last)."""
-    from caevpr.features import bf16_supported  # the test the fast paths make
-
     torch.manual_seed(0)
     conv = torch.nn.Conv2d(512, 512, 3, padding=1).eval().requires_grad_(False)
     x = torch.randn(8, 512, 30, 40)
