@@ -64,6 +64,8 @@ def test_a_clearly_better_method_is_significant_and_a_copy_is_not():
     bad = (truth > 0.6, rng.random(400))
     c = stats.compare(*good, *bad)
     assert c.mcnemar_p < 1e-6 and c.ap_difference.low > 0 and c.ap_p < 0.01
+    # no resample crosses zero here, and 1000 resamples cannot show a p below 2 / 1001 (never "p = 0")
+    assert c.ap_p == pytest.approx(2 / (stats.RESAMPLES + 1))
     same = stats.compare(*good, *good)
     assert same.mcnemar_p == 1.0 and same.ap_difference.value == 0 and same.ap_p == 1.0
     with pytest.raises(ValueError, match="same queries"):
@@ -181,5 +183,7 @@ def test_a_mean_over_seeds_has_the_seeds_range_and_the_interval_of_the_mean():
     assert row["AP low"] <= row["AP"] <= row["AP high"] and 0 < row["AP high"] - row["AP low"] < 0.3
     same = stats.seed_mean_ap_interval(np.stack([ranks[43] == 1] * 2), np.stack([sim[43]] * 2))
     assert same == stats.ap_interval(ranks[43] == 1, sim[43])
+    res.summary["not available"] = {"netvlad vgg16": "needs a checkpoint"}
     shown = report.table3({"a__b": res})[1]
     assert "(seeds " in shown["R@1"].iloc[0] and "seeds" in shown
+    assert shown["seeds"].tolist() == ["2", "–"]  # the method that could not run: a dash, not "nan"

@@ -145,6 +145,8 @@ def table3(results: dict[str, PairResults], methods: list[str] | None = None) ->
     shown = _bold_best(t, "Dataset", cols)
     for c in cols:
         shown.loc[t[c].isna(), c] = "–"
+    if several:  # a row that could not be computed has no seeds: a dash, not "nan"
+        shown["seeds"] = t["seeds"].map(lambda v: "–" if pd.isna(v) else str(int(v)))
     return t, shown
 
 

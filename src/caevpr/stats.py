@@ -127,6 +127,8 @@ def compare(a_correct, a_scores, b_correct, b_scores, level: float = 0.95) -> Co
     idx = resample_indices(len(a_correct))
     diff = average_precision(a_correct[idx], a_scores[idx]) - average_precision(b_correct[idx], b_scores[idx])
     point = average_precision(a_correct, a_scores)[0] - average_precision(b_correct, b_scores)[0]
-    # two-sided: twice the smaller share of resampled differences on either side of 0
-    ap_p = min(1.0, 2.0 * min((diff <= 0).mean(), (diff >= 0).mean()))
+    # two-sided: twice the smaller share of resampled differences on either side of 0, counted as (k + 1) / (B + 1)
+    # (Davison & Hinkley) so that B resamples never claim p = 0: the smallest p they can show is 2 / (B + 1)
+    k = min(int((diff <= 0).sum()), int((diff >= 0).sum()))
+    ap_p = min(1.0, 2.0 * (k + 1) / (len(diff) + 1))
     return Comparison(n01, n10, p, _interval(point, diff, level), float(ap_p))
