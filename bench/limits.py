@@ -30,7 +30,10 @@ def machine() -> str:
         model = next(line.split(":", 1)[1].strip() for line in open("/proc/cpuinfo") if line.startswith("model name"))
     except (OSError, StopIteration):
         pass
-    amx = getattr(torch.cpu, "_is_amx_tile_supported", lambda: False)()
+    try:  # a private torch probe, guarded as features.bf16_supported guards it
+        amx = bool(getattr(torch.cpu, "_is_amx_tile_supported", lambda: False)())
+    except Exception:
+        amx = False
     isa = "AMX" if amx else "AVX512-BF16" if bf16_supported() else "no native bf16"
     return f"{model}, {isa}, {torch.backends.cpu.get_cpu_capability()}, {torch.get_num_threads()} threads, torch {torch.__version__}"
 
