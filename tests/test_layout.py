@@ -127,3 +127,10 @@ def test_the_readme_is_a_front_door():
         assert f"docs/{page}" in linked, page
         first = (ROOT / "docs" / page).read_text().split("\n\n")[1]
         assert first.strip(), f"docs/{page} starts with what it answers"
+
+
+def test_the_table_3_shown_in_docs_results_is_the_published_run_file():
+    """docs/results.md shows the Nordland Table 3 inline; it must be docs/results/nordland/table3_results.md as
+    the run wrote it, not a copy edited by hand or left behind when the file was republished."""
+    published = (ROOT / "docs/results/nordland/table3_results.md").read_text().strip()
+    assert published in (ROOT / "docs/results.md").read_text()
