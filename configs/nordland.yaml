@@ -2,7 +2,7 @@
 # Use it:  python -m caevpr.config configs/nordland.yaml && dvc repro
 # The CAE is trained on the first half of the line (both seasons), validated on the next tenth, and tested
 # with the winter frames of the last 40% (1430 queries, the paper's 1415) against all 3576 summer frames.
-# Correct within 2 frames (the paper). Time on a 2-core CPU: see docs/results.md.
+# Correct within 2 frames (the paper). Time on a 2-core CPU: see docs/benchmarks.md.
 
 data:
   kind: nordland             # season folders of frame-numbered images (src/caevpr/nordland.py)
