@@ -18,14 +18,20 @@ from caevpr.robotcar import IMAGE_DIR, INS_FILE, write_ins
 
 ROOT = Path(__file__).resolve().parents[1]
 SHARED_DATA = ROOT.parent / "shared" / "data"
+SHARED_WEIGHTS = ROOT.parent / "shared" / "weights"
 
 
-def shared(path: str) -> Path:
-    """A path under ../shared/data, or skip the test with the reason when it is absent."""
-    p = SHARED_DATA / path
+def shared(path: str, under: Path = SHARED_DATA) -> Path:
+    """A path under ../shared/data (or `under`), or skip the test with the reason when it is absent."""
+    p = under / path
     if not p.exists():
-        pytest.skip(f"real data not found at {p} (tests read ../shared/data beside the repository in place)")
+        pytest.skip(f"real data not found at {p} (tests read ../shared/{under.name} beside the repository in place)")
     return p
+
+
+def shared_weights(path: str) -> Path:
+    """A path under ../shared/weights (the real AlexNet release), or skip the test saying so."""
+    return shared(path, SHARED_WEIGHTS)
 
 
 def smooth_rgb(rng: np.random.Generator, h: int = 48, w: int = 64) -> np.ndarray:

@@ -24,6 +24,7 @@ def test_registry_and_params_name_the_same_backbones():
     ("vgg16", (512, 30, 40)),
     ("alexnet", (256, 29, 39)),
     ("alexnet_matconvnet", (256, 28, 38)),
+    ("alexnet_caffenet", (256, 28, 38)),
     ("efficientnet_lite0", (112, 30, 40)),
 ])
 def test_map_shapes_at_the_papers_resolution(name, shape):

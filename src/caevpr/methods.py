@@ -11,7 +11,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 NETVLAD_DIM = 4096  # the paper's NetVLAD row: PCA-whitened to 4096-d
-LETTER = {"alexnet": "A", "alexnet_matconvnet": "A", "vgg16": "V"}  # the paper's OursA / OursV; else OursE
+LETTER = {"alexnet": "A", "alexnet_matconvnet": "A", "alexnet_caffenet": "A", "vgg16": "V"}  # the paper's OursA / OursV; else OursE
 
 
 @dataclass(frozen=True)
