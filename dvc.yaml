@@ -37,6 +37,7 @@ stages:
       - src/caevpr/robotcar.py
       - src/caevpr/nordland.py
       - src/caevpr/uacampus.py
+      - src/caevpr/gardens_point.py
       - src/caevpr/interchange.py
       - src/caevpr/images.py
       - src/caevpr/io.py
@@ -99,12 +100,12 @@ stages:
       d3: ${train.d3}
       variant: ${train.variants}
       seed: ${train.seeds}
-    cmd: >-
+    cmd: &train_cmd >-
       python -m caevpr.notebook notebooks/03_train.ipynb
       --suffix _${item.backbone}_${item.d1}-${item.d2}-${item.d3}_${item.variant}_s${item.seed}
       -p backbone ${item.backbone} -p d1 ${item.d1} -p d2 ${item.d2} -p d3 ${item.d3} -p variant ${item.variant}
       -p seed ${item.seed}
-    deps:
+    deps: &train_deps
       - notebooks/03_train.ipynb
       - src/caevpr/notebook.py
       - src/caevpr/params.py
@@ -122,7 +123,7 @@ stages:
       - src/caevpr/progress.py
       - data/split
       - data/features/${item.backbone}-${features.height}x${features.width}
-    params:                       # not the lists: adding a d3 or a seed must not retrain the others
+    params: &train_params         # not the lists: adding a d3 or a seed must not retrain the others
       - train.epochs
       - train.batch_size
       - train.lr
@@ -131,7 +132,7 @@ stages:
       - train.device
       - train.processes
       - features.jitter_copies
-    outs:
+    outs: &train_outs
       - data/models/${item.backbone}_${item.d1}-${item.d2}-${item.d3}_${item.variant}_s${item.seed}:
           persist: true           # the per-epoch checkpoint: a killed run resumes from it
       - reports/03_train_${item.backbone}_${item.d1}-${item.d2}-${item.d3}_${item.variant}_s${item.seed}.ipynb:
@@ -144,13 +145,22 @@ stages:
           cache: false
       - reports/metrics/train_${item.backbone}_${item.d1}-${item.d2}-${item.d3}_${item.variant}_s${item.seed}.json:
           cache: false
-    plots:                        # dvc plots show: the curves figure, and validation loss per epoch
+    plots: &train_plots           # dvc plots show: the curves figure, and validation loss per epoch
       - reports/figures/train_${item.backbone}_${item.d1}-${item.d2}-${item.d3}_${item.variant}_s${item.seed}.png:
           cache: false
       - reports/train/${item.backbone}_${item.d1}-${item.d2}-${item.d3}_${item.variant}_s${item.seed}.csv:
           x: epoch
           y: val_loss
           cache: false
+
+  train_extra:                    # the same, for each CAE of train.extra (e.g. more seeds of one configuration)
+    foreach: ${train.extra}
+    do:
+      cmd: *train_cmd
+      deps: *train_deps
+      params: *train_params
+      outs: *train_outs
+      plots: *train_plots
 
   baselines:
     cmd: python -m caevpr.notebook notebooks/04_baselines.ipynb
@@ -175,6 +185,7 @@ stages:
       - train.backbones
       - train.d3
       - train.variants
+      - train.extra
     outs:
       - data/baselines
       - reports/04_baselines.ipynb:
@@ -218,6 +229,7 @@ stages:
         - train.d2
         - train.d3
         - train.variants
+        - train.extra
       outs:
         - reports/eval/${item.database}__${item.query}:
             cache: false

@@ -68,6 +68,7 @@ train:
   fast: true
   device: auto
   processes: 1               # > 1: DistributedDataParallel under torchrun (the authors trained on several GPUs)
+  extra: []                  # CAEs besides the lists' combinations (one stage each), e.g. more seeds of one
 
 evaluate:                    # every descriptor scored on every test pair (one DVC stage per pair)
   recall_at: [1, 5, 10, 20]  # the paper: 1, 5, 10; the authors' code also 20

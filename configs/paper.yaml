@@ -74,11 +74,11 @@ features:
   device: auto
   jitter_copies: 0
   backbones:
-    - {name: alexnet, weights: imagenet}   # torchvision's (downloaded when online); the paper's MatConvNet one: alexnet_matconvnet + a file
+    - {name: alexnet_matconvnet, weights: datasets/weights/imagenet-caffe-alex.mat}   # OursA: MatConvNet's AlexNet (vlfeat.org/matconvnet/pretrained)
     - {name: vgg16, weights: datasets/weights/vgg16_netvlad_pitts30k.pth}   # OursV used NetVLAD's VGG16 (OpenIBL checkpoint)
 
 train:
-  backbones: [alexnet, vgg16]
+  backbones: [alexnet_matconvnet, vgg16]
   d1: [128]
   d2: [128]
   d3: [8, 16, 32, 64, 128, 256, 512]   # 256-d ... 16384-d (Figure 5); 128 -> 4096-d (Table 3)
@@ -91,6 +91,7 @@ train:
   fast: true
   device: auto
   processes: 1               # > 1: DistributedDataParallel under torchrun (the authors trained on several GPUs)
+  extra: []                  # CAEs besides the lists' combinations (one stage each), e.g. more seeds of one
 
 evaluate:
   recall_at: [1, 5, 10, 20]

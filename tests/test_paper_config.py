@@ -2,8 +2,8 @@
 
 The test loads the paper's configuration and changes only what a miniature must: the dataset roots (to
 fixtures written in each exact on-disk layout), the input resolution, the image counts, the epochs, the
-batch size and the `d3` list (two values), and AlexNet's weights (`random`: no ImageNet weights install
-offline). Everything else is the paper's: the five RobotCar runs by their names in the SDK layout (the demo
+batch size and the `d3` list (two values). AlexNet's weights are a MatConvNet SimpleNN file in the layout of
+`imagenet-caffe-alex.mat` (random values: the real file cannot be downloaded offline). Everything else is the paper's: the five RobotCar runs by their names in the SDK layout (the demo
 town rendered at 96x72 and driven five times under the runs' conditions), Nordland (frames of the real
 ../shared/data copy, linked in place) and UACampus (a `gt.mat` fixture) as evaluation-only datasets, the six
 pairs of Table 1, VGG16 and AlexNet, c1 and c2, PCA to 256/1024/4096, and NetVLAD from a checkpoint in
@@ -24,10 +24,12 @@ import torch
 import torchvision
 import yaml
 
+from caevpr import backbones as B
 from caevpr import datasets, demo, params, plots, split
 from caevpr.images import read_image
 from caevpr.robotcar import AUTHORS_CSV, IMAGE_DIR
 from conftest import ROOT, copy_repo, dvc, shared, smooth_rgb
+from test_alexnet_weights import write_simplenn
 
 pytestmark = [pytest.mark.pipeline, pytest.mark.real_data]
 
@@ -39,7 +41,8 @@ CAMPUS = 24  # UACampus places (at least 20: Recall@20)
 TABLE1 = ["dbSummer vs. qWinter", "dbNight vs. qDay", "dbNight vs. qAutumn", "dbNight vs. qSnow",
           "dbSunCloud vs. qSnow", "dbSunCloud vs. qAutumn"]  # the paper's Table 1, in configs/paper.yaml's order
 D3 = [8, 128]
-CONFIGS = [f"{b}-128-128-{d3}-{v}-43" for b in ("alexnet", "vgg16") for d3 in D3 for v in ("c1", "c2")]
+BACKBONES = ("alexnet_matconvnet", "vgg16")
+CONFIGS = [f"{b}-128-128-{d3}-{v}-43" for b in BACKBONES for d3 in D3 for v in ("c1", "c2")]
 
 
 @pytest.fixture(scope="module")
@@ -73,6 +76,7 @@ def make_world(root: Path, nordland: Path | None) -> Path:
                                "module.net_vlad.centroids": torch.randn(64, 512),
                                "module.net_vlad.conv.weight": torch.randn(64, 512, 1, 1)}, "epoch": 5},
                root / "weights" / "vgg16_netvlad_pitts30k.pth")
+    write_simplenn(root / "weights" / "imagenet-caffe-alex.mat", B.load_backbone("alexnet_matconvnet", B.RANDOM).trunk)
     return root
 
 
@@ -113,8 +117,9 @@ def _miniature(world: Path, kind: str = "robotcar_sdk", robotcar: str = "robotca
         for d in p["data"]["test_datasets"]:
             d["root"] = str(world / Path(d["root"]).name)
         checkpoint = str(world / "weights" / "vgg16_netvlad_pitts30k.pth")
-        p["features"].update(height=272, width=176)  # VGG16 17x11 and AlexNet 16x10 maps: the CAE's smallest grids
-        p["features"]["backbones"] = [{"name": "alexnet", "weights": "random"}, {"name": "vgg16", "weights": checkpoint}]
+        p["features"].update(height=288, width=192)  # VGG16 18x12 and AlexNet 16x10 maps: the CAE's smallest grids
+        p["features"]["backbones"] = [{"name": "alexnet_matconvnet", "weights": str(world / "weights" / "imagenet-caffe-alex.mat")},
+                                      {"name": "vgg16", "weights": checkpoint}]
         p["evaluate"]["netvlad"] = checkpoint
         p["train"].update(d3=D3, epochs=2, batch_size=32)
     return edit
@@ -151,7 +156,7 @@ def test_table1_lists_the_papers_six_pairs_with_their_counts(repo):
 def test_table2_has_c1_and_c2_for_both_backbones(repo):
     t2 = pd.read_csv(repo / "reports/tables/table2_ablation.csv")
     assert sorted(zip(t2["backbone"], t2["variant"], t2["d3"])) == sorted(
-        (b, v, d3) for b in ("alexnet", "vgg16") for v in ("c1", "c2") for d3 in D3)
+        (b, v, d3) for b in BACKBONES for v in ("c1", "c2") for d3 in D3)
     assert t2["R@1"].between(0, 1).all()
 
 
@@ -161,7 +166,7 @@ def test_table3_has_every_method_for_every_pair_and_netvlad_is_computed(repo):
     methods = t3.groupby("Dataset")["Method"].apply(frozenset)
     assert methods.nunique() == 1, methods  # the same methods on every pair
     every = next(iter(methods))
-    for b in ("alexnet", "vgg16"):
+    for b in BACKBONES:
         assert any(m.startswith(f"{b} raw") for m in every) and any(m.startswith(f"{b} PCA-whitened") for m in every)
         assert sum(m.startswith(f"Ours{b[0].upper()} 128-128-") for m in every) == 4
     netvlad = t3[t3["Method"].str.contains("NetVLAD")]
@@ -195,7 +200,7 @@ def test_figures_exist_and_name_the_datasets_they_show(repo):
 def authors_repo(world, tmp_path_factory):
     repo = copy_repo(tmp_path_factory.mktemp("authors"), _miniature(world, "robotcar_authors", "robotcar_authors"),
                      "configs/paper.yaml")
-    log = dvc(repo, "repro", "train@alexnet-128-128-8-c2-43", "train@vgg16-128-128-128-c1-43")
+    log = dvc(repo, "repro", "train@alexnet_matconvnet-128-128-8-c2-43", "train@vgg16-128-128-128-c1-43")
     assert "Running stage 'split'" in log and "Running stage 'features'" in log
     return repo
 
@@ -209,6 +214,6 @@ def test_the_authors_layout_gives_the_split_its_regions_and_trains(authors_repo,
         want = csv["dataset_type"].map({1: "test", 2: "train", 3: "val"}).to_numpy()
         assert list(s.regions[name]) == list(want), name
     assert set(s.regions["summer"]) == {"test"}  # Nordland stays evaluation-only
-    for config, dim_at_least in (("alexnet_128-128-8_c2_s43", 8), ("vgg16_128-128-128_c1_s43", 128)):
+    for config, dim_at_least in (("alexnet_matconvnet_128-128-8_c2_s43", 8), ("vgg16_128-128-128_c1_s43", 128)):
         summary = json.loads((authors_repo / f"reports/metrics/train_{config}.json").read_text())
         assert summary["epochs"] == 2 and summary["dim"] >= dim_at_least and 0 <= summary["val_r1"] <= 1

@@ -142,7 +142,30 @@ def test_the_old_single_seed_key_says_what_replaced_it(raw):
         parse(raw, "params.yaml")
 
 
-@pytest.mark.parametrize("config", ["params.yaml", "configs/nordland.yaml", "configs/paper.yaml"])
+def test_extra_runs_are_new_cached_and_listed_with_the_others(raw):
+    from caevpr.methods import cae_methods
+
+    b = raw["train"]["backbones"][0]
+    raw["train"]["extra"] = [{"backbone": b, "d1": 128, "d2": 128, "d3": 128, "variant": "c1", "seed": 44}]
+    P = parse(copy.deepcopy(raw), "params.yaml")
+    names = [m.config for m in cae_methods(P, b)]
+    assert names[-1] == f"{b}_128-128-128_c1_s44" and len(names) == len(P.train.runs()) == 3
+    raw["train"]["extra"].append(dict(raw["train"]["extra"][0]))
+    assert "train.extra[1]" in _error(copy.deepcopy(raw)) and "already trained" in _error(copy.deepcopy(raw))
+    raw["train"]["extra"] = [{"backbone": b, "d1": 128, "d2": 128, "d3": 32, "variant": "c1", "seed": 43}]
+    assert "train.extra[0]" in _error(copy.deepcopy(raw))  # the lists train it already
+    raw["train"]["extra"] = [{"backbone": "vgg16", "d1": 8, "d2": 8, "d3": 8, "variant": "c2", "seed": 1}]
+    assert "train.extra[0].backbone names 'vgg16', which is not in features.backbones" in _error(raw)
+
+
+def test_the_dvc_stages_of_extra_runs_are_those_of_the_matrix():
+    """train_extra reuses the train stage's command, deps, params and outs (YAML aliases): one definition."""
+    stages = yaml.safe_load((ROOT / "dvc.yaml").read_text())["stages"]
+    for key in ("cmd", "deps", "params", "outs", "plots"):
+        assert stages["train_extra"]["do"][key] == stages["train"][key]
+
+
+@pytest.mark.parametrize("config", ["params.yaml", "configs/nordland.yaml", "configs/paper.yaml", "configs/real.yaml"])
 def test_every_params_key_a_stage_reads_is_in_each_configuration(config):
     """DVC stops a stage whose `params:` key is missing from params.yaml even where params.py has a default,
     so every configuration the README offers names each key that dvc.yaml's stages read."""

@@ -258,6 +258,52 @@ def test_evaluation_only_datasets_are_all_test_and_never_trained_on(tmp_path):
         split.split_dataset(ds, _split_params(pairs=[params.PairParams(database="day", query="night")]))
 
 
+# ---------------------------------------------------------------- Gardens Point Walking
+
+GARDENS = [{"name": "day_left", "condition": "day"}, {"name": "day_right", "condition": "day"},
+           {"name": "night_right", "condition": "night"}]
+GARDENS_PAIRS = [params.PairParams(database="day_left", query="night_right"),
+                 params.PairParams(database="day_right", query="night_right"),
+                 params.PairParams(database="day_left", query="day_right")]
+
+
+def test_gardens_point_is_read_by_place_index_as_an_evaluation_only_dataset(tmp_path):
+    _seasons(tmp_path / "nordland", range(1, 41))
+    for t in GARDENS:
+        _folder(tmp_path / "gp" / t["name"], [f"Image{i:03d}.jpg" for i in range(12)], len(t["name"]))
+    data = _data("nordland", tmp_path / "nordland", [{"name": "summer", "condition": "summer"}, {"name": "winter", "condition": "winter"}],
+                 test_datasets=[params.TestDatasetParams(kind="gardens_point", root=str(tmp_path / "gp"), environment="campus",
+                                                         traversals=[params.TraversalParams(**t) for t in GARDENS])])
+    ds = datasets.open_dataset(data)
+    assert ds.test_only == {"day_left", "day_right", "night_right"}
+    assert list(ds.traversals[2].frames) == list(range(12)) and Path(ds.traversals[2].images[10]).name == "Image010.jpg"
+    s = split.split_dataset(ds, _split_params(pairs=[params.PairParams(database="summer", query="winter"), *GARDENS_PAIRS]))
+    p = s.pair("day_right", "night_right")
+    assert p.n_queries == 12 and p.criterion == "frames -2..+2"
+    assert [list(pos) for pos in p.positives][:3] == [[0, 1, 2], [0, 1, 2, 3], [0, 1, 2, 3, 4]]
+    assert [q.name for q in s.pairs if q.region == "val"] == ["summer__winter"]  # only the split dataset validates
+    (tmp_path / "gp/day_left/Image011.jpg").rename(tmp_path / "gp/day_left/frame11.jpg")
+    with pytest.raises(DatasetError, match=r"day_left/frame11.jpg: not named ImageNNN.jpg"):
+        datasets.open_dataset(data)
+
+
+def test_gardens_point_frame_window_is_vpr_benchs_ground_truth():
+    """The real folder, evaluation-only beside real Nordland (configs/real.yaml): three traversals of 200 places,
+    and the 2-frame window gives exactly VPR-Bench's file."""
+    root = shared("gardens_point_walking")
+    data = _data("nordland", shared("nordland_trimmed"), [{"name": "summer", "condition": "summer"}, {"name": "winter", "condition": "winter"}],
+                 test_datasets=[params.TestDatasetParams(kind="gardens_point", root=str(root), environment="campus",
+                                                         traversals=[params.TraversalParams(**t) for t in GARDENS])])
+    ds = datasets.open_dataset(data, check_images=False)
+    assert [len(t) for t in ds.traversals[2:]] == [200, 200, 200]
+    s = split.split_dataset(ds, _split_params(pairs=GARDENS_PAIRS))
+    vpr_bench = np.load(root / "ground_truth_vprbench.npy", allow_pickle=True)
+    want = [sorted(i for i in refs if i < 200) for _, refs in sorted(vpr_bench, key=lambda r: r[0])]  # 200, 201 do not exist
+    for p in GARDENS_PAIRS:
+        pair = s.pair(p.database, p.query)
+        assert pair.n_queries == 200 and [list(pos) for pos in pair.positives] == want
+
+
 # ---------------------------------------------------------------- ready configurations
 
 def test_paper_config_lists_everything_missing_up_front(tmp_path, capsys):
@@ -279,7 +325,7 @@ def test_paper_config_lists_everything_missing_up_front(tmp_path, capsys):
     assert "2014-12-09-13-21-02/gps/ins.csv not found" in err  # looks inside the root for every run
 
 
-@pytest.mark.parametrize("name", ["paper", "nordland"])
+@pytest.mark.parametrize("name", ["paper", "nordland", "real"])
 def test_ready_configs_are_valid_params(name):
     P = params.load(ROOT / "configs" / f"{name}.yaml")
     assert P.train.epochs >= 40

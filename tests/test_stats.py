@@ -152,6 +152,27 @@ def test_the_claims_table_gives_each_claim_a_verdict_from_the_saved_results():
     assert claims.check(scores, comps).iloc[0]["verdict"] == "does not hold"
 
 
+def test_the_claims_judge_the_paper_encoder_not_a_larger_c2_ablation():
+    """configs/real.yaml's c2 CAE (8448-d) is larger than its 4096-d c1 one: the raw-map, recall-at-100%-precision
+    and distance claims are about the c1 one, and c1 against c2 is its own claim."""
+    import pandas as pd
+
+    from caevpr import claims, methods
+
+    scores = _scores([
+        ("a", "raw b", "b raw", 100, 0.40, 0.35, 0.30, 0.05, 0.10),
+        ("a", "cae b 8-8-64_c1", "OursA 8-8-64 c1 (4096-d)", 4096, 0.60, 0.55, 0.52, 0.25, 0.32),
+        ("a", "cae b 8-8-12_c2", "OursA 8-8-12 c2 (8448-d)", 8448, 0.30, 0.25, 0.20, 0.01, 0.01),
+    ])
+    assert list(claims._largest_caes(scores)["label"]) == ["OursA 8-8-64 c1 (4096-d)"]
+    v = claims.check(scores, pd.DataFrame(columns=["A", "B"])).set_index("claim")["verdict"]
+    assert v["True and false matches are further apart in L2 distance than with the raw map (Figure 6)"] == "holds"
+    assert v["The c1 encoder beats c2 (Table 2)"] == "holds"
+    caes = [methods.Method("cae", "b", 4096, "b_8-8-64_c1_s43"), methods.Method("cae", "b", 8448, "b_8-8-12_c2_s43")]
+    assert methods.headline(caes).shape == "8-8-64_c1" and methods.headline(caes[1:]).shape == "8-8-12_c2"
+    assert methods.headline([]) is None
+
+
 def test_a_mean_over_seeds_has_the_seeds_range_and_the_interval_of_the_mean():
     """Two seeds of one CAE become one row: the mean, the range over seeds, and the bootstrap interval of the
     mean (queries resampled alike for both seeds); identical seeds give the single seed's interval."""

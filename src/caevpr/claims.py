@@ -9,7 +9,7 @@ from __future__ import annotations
 import pandas as pd
 
 ALPHA = 0.05
-PAPER_BACKBONES = ("alexnet", "alexnet_matconvnet", "vgg16")
+PAPER_BACKBONES = ("alexnet", "alexnet_matconvnet", "alexnet_caffenet", "vgg16")
 
 
 def _verdict(better: list[bool], significant: list[bool], everywhere: bool = True) -> str:
@@ -24,8 +24,12 @@ def _verdict(better: list[bool], significant: list[bool], everywhere: bool = Tru
 
 
 def _largest_caes(scores: pd.DataFrame) -> pd.DataFrame:
+    """Per pair and backbone the largest c1 CAE (the paper's encoder, as methods.headline), else the largest."""
     cae = scores[scores["method"].str.startswith("cae ")]
-    return cae.loc[cae.groupby(["pair", cae["method"].str.split(" ").str[1]])["dim"].idxmax()]
+    backbone = cae["method"].str.split(" ").str[1]
+    is_c1 = cae["method"].str.endswith("_c1")
+    cae = cae[is_c1 | ~is_c1.groupby(backbone).transform("any")]
+    return cae.loc[cae.groupby(["pair", backbone[cae.index]])["dim"].idxmax()]
 
 
 def check(scores: pd.DataFrame, comparisons: pd.DataFrame, stand_in: str = "") -> pd.DataFrame:

@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 from .progress import progress
 
-from . import interchange, nordland, robotcar, uacampus
+from . import gardens_point, interchange, nordland, robotcar, uacampus
 from .data import DatasetError, GroundTruth, Traversal
 from .images import UnreadableImageError, check_readable
 
@@ -47,6 +47,10 @@ def _uacampus(root: Path, specs) -> Reading:
     return Reading(travs, ground_truth=gt)
 
 
+def _gardens_point(root: Path, specs) -> Reading:
+    return Reading(gardens_point.read(root, specs))
+
+
 def _utm_folders(root: Path, specs) -> Reading:
     return Reading(interchange.read_utm(root, specs))
 
@@ -62,6 +66,7 @@ READERS = {
     "robotcar_authors": _robotcar_authors,
     "nordland": _nordland,
     "uacampus": _uacampus,
+    "gardens_point": _gardens_point,
     "utm_folders": _utm_folders,
     "vpr_bench": _vpr_bench,
 }

@@ -33,6 +33,10 @@ class Context:
     gem_p: float = 3.0
     chunk: int = 1024
 
+    def weights(self) -> dict[str, str]:
+        """backbone -> the identity of the weights its maps were made with (a SHA-256 for files and folders)."""
+        return {b: next(iter(stores.values())).index["weights"] for b, stores in self.stores.items()}
+
 
 def _chunked(store: FeatureStore, rows: np.ndarray, fn, chunk: int) -> np.ndarray:
     return np.concatenate([fn(store.read(rows[a:a + chunk])) for a in range(0, len(rows), chunk)])
@@ -141,8 +145,9 @@ def query_intervals(nn: retrieval.Neighbours, positives, recall_at) -> dict[str,
 
 
 def write_results(pair: EvalPair, results: list[MethodResult], unavailable: list[Method], folder: str | Path,
-                  plots_folder: str | Path, metrics_file: str | Path) -> None:
-    """Per pair: `folder`/metrics.json (every number), retrievals.csv (top-k per query) and first_correct.csv
+                  plots_folder: str | Path, metrics_file: str | Path, weights: dict[str, str] | None = None) -> None:
+    """Per pair: `folder`/metrics.json (every number, and `weights`: each backbone's weights identity),
+    retrievals.csv (top-k per query) and first_correct.csv
     (the rank of each query's first correct match); `plots_folder`/
     pr/<method>.csv and distances/<method>__{true,false}.csv (DVC plots: one line per file); and the flat
     DVC metrics file."""
@@ -154,6 +159,7 @@ def write_results(pair: EvalPair, results: list[MethodResult], unavailable: list
                          "'(recall of queries)': recall over queries with a true match",
         "methods": {r.method.name: r.summary() for r in results},
         "not available": {m.name: f"not available: needs {m.missing}" for m in unavailable},
+        "weights": dict(weights or {}),
     }
     flat = {r.method.name: {k: round(v, 4) for k, v in r.summary().items() if k.startswith(("AP", "R@")) and "queries" not in k}
             for r in results}

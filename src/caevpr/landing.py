@@ -33,7 +33,7 @@ class RunInfo:
     """What a run was: its data, backbones and their weights, input, training length, code and machine."""
 
     dataset: str
-    backbones: dict[str, str]  # name -> weights
+    backbones: dict[str, str]  # name -> weights (as given, and their identity where the evaluation recorded it)
     input_size: str  # HxW
     epochs: list[int]
     train_maps: list[int]
@@ -81,10 +81,13 @@ def machines(provenance_dir: str | Path) -> list[str]:
 
 
 def run_info(P, train_summaries: dict[str, dict], provenance_dir: str | Path = "reports/provenance",
-             note: str = "") -> RunInfo:
+             note: str = "", identities: dict[str, str] | None = None) -> RunInfo:
+    """`identities`: backbone -> what its weights were (`report.weights_identities`), shown beside the params' value."""
+    identities = identities or {}
     return RunInfo(
         dataset=P.data.describe(),
-        backbones={b.name: str(b.weights) for b in P.features.backbones},
+        backbones={b.name: str(b.weights) + (f"; {identities[b.name]}" if identities.get(b.name, b.weights) != b.weights else "")
+                   for b in P.features.backbones},
         input_size=f"{P.features.height}x{P.features.width}",
         epochs=sorted({int(t["epochs"]) for t in train_summaries.values()}),
         train_maps=sorted({int(t["train_images"]) for t in train_summaries.values()}),

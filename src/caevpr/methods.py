@@ -59,22 +59,29 @@ class Method:
 
 
 def cae_methods(P, backbone: str) -> list[Method]:
-    """Every CAE configuration of `train` on `backbone` (one per seed), with its descriptor dimension at the input size."""
-    from itertools import product
-
+    """Every CAE that `train` trains on `backbone` (its lists' combinations, one per seed, then `train.extra`), with
+    its descriptor dimension at the input size."""
     from .backbones import output_shape
     from .cae import encoder_grids, plan_for
     from .train import TrainConfig
 
-    tp = P.train
-    if backbone not in tp.backbones:
+    runs = [r for r in P.train.runs() if r[0] == backbone]
+    if not runs:
         return []
     _, h, w = output_shape(backbone, P.features.height, P.features.width)
     out = []
-    for d1, d2, d3, v, seed in product(tp.d1, tp.d2, tp.d3, tp.variants, tp.seeds):
+    for run in runs:
+        v, d3 = run[4], run[3]
         gh, gw = encoder_grids((h, w), plan_for((h, w), v))[-1]
-        out.append(Method("cae", backbone, d3 * gh * gw, config=TrainConfig(backbone, d1, d2, d3, v, seed).name))
+        out.append(Method("cae", backbone, d3 * gh * gw, config=TrainConfig(*run).name))
     return out
+
+
+def headline(caes: list[Method]) -> Method | None:
+    """The CAE that figures 1 and 6 show: the largest `c1` one (the paper's encoder; an ablation such as `c2` may
+    be larger), else the largest; the first seed of equals."""
+    c1 = [m for m in caes if m.kind == "cae" and m.shape.endswith("_c1")]
+    return max(c1 or caes, key=lambda m: m.dim, default=None)
 
 
 def pca_dimensions(P, backbone: str) -> list[int]:

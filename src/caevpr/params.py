@@ -14,7 +14,7 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_valida
 DEFAULT_PATH = Path("params.yaml")
 
 DemoCondition = Literal["sun_cloud", "night", "autumn", "snow"]
-DatasetKind = Literal["robotcar_sdk", "robotcar_authors", "nordland", "uacampus", "utm_folders", "vpr_bench"]
+DatasetKind = Literal["robotcar_sdk", "robotcar_authors", "nordland", "uacampus", "gardens_point", "utm_folders", "vpr_bench"]
 Region = Literal["train", "val", "test"]
 BackboneName = Literal["vgg16", "alexnet", "alexnet_matconvnet", "alexnet_caffenet", "efficientnet_lite0", "efficientnet_lite1", "efficientnet_lite2"]
 
@@ -210,14 +210,32 @@ def _no_duplicates(name: str, values: list) -> list:
     return values
 
 
+Variant = Literal["c1", "c2", "c2_last"]
+
+
+class ExtraRun(_Section):
+    """One CAE trained besides the lists' combinations: another seed of one configuration, or one ablation."""
+
+    backbone: BackboneName
+    d1: int = Field(ge=1)
+    d2: int = Field(ge=1)
+    d3: int = Field(ge=1)
+    variant: Variant = "c1"
+    seed: int = Field(ge=0)
+
+    @property
+    def key(self) -> tuple:
+        return (self.backbone, self.d1, self.d2, self.d3, self.variant, self.seed)
+
+
 class TrainParams(_Section):
-    """The CAE configurations trained (every combination of the lists) and how (src/caevpr/train.py)."""
+    """The CAE configurations trained (every combination of the lists, and `extra`) and how (src/caevpr/train.py)."""
 
     backbones: list[BackboneName] = Field(min_length=1, description="each must be in features.backbones")
     d1: list[int] = Field(min_length=1)
     d2: list[int] = Field(min_length=1)
     d3: list[int] = Field(min_length=1, description="descriptor = d3 x 4 x 8 on the paper's grids")
-    variants: list[Literal["c1", "c2", "c2_last"]] = Field(min_length=1)
+    variants: list[Variant] = Field(min_length=1)
     epochs: int = Field(ge=1, le=10_000)
     batch_size: int = Field(ge=2, le=65_536)
     lr: float = Field(gt=0.0, le=1.0)
@@ -226,6 +244,25 @@ class TrainParams(_Section):
     fast: bool = Field(description="bfloat16 autocast for the CAE's forward pass where the hardware has bf16")
     device: Literal["auto", "cpu", "cuda"] = "auto"
     processes: int = Field(default=1, ge=1, le=1024, description="> 1: DistributedDataParallel in this many processes (torchrun)")
+    extra: list[ExtraRun] = Field(
+        default_factory=list,
+        description="CAEs trained besides every combination of the lists, one stage each (train_extra@0, ...): "
+                    "e.g. more seeds of the main configuration only")
+
+    def runs(self) -> list[tuple]:
+        """(backbone, d1, d2, d3, variant, seed) of every CAE trained: the lists' combinations, then `extra`."""
+        from itertools import product
+
+        return [*product(self.backbones, self.d1, self.d2, self.d3, self.variants, self.seeds), *(e.key for e in self.extra)]
+
+    @model_validator(mode="after")
+    def _extra_runs_are_new(self):
+        runs = self.runs()
+        for i, e in enumerate(self.extra):
+            if runs.index(e.key) < len(runs) - len(self.extra) + i:
+                raise ValueError(f"train.extra[{i}] {e.model_dump()} is already trained (by the lists or an earlier "
+                                 f"entry of train.extra); remove it or change its seed")
+        return self
 
     @field_validator("d1", "d2", "d3")
     @classmethod
@@ -319,27 +356,27 @@ class Params(_Section):
         if self.report.ablation_pair not in pair_names:
             raise ValueError(f"report.ablation_pair={self.report.ablation_pair!r} is not a pair of split.pairs {pair_names}")
         cached = [b.name for b in self.features.backbones]
-        for b in self.train.backbones:
+        for where, b in [("train.backbones", b) for b in self.train.backbones] + [
+                (f"train.extra[{i}].backbone", e.backbone) for i, e in enumerate(self.train.extra)]:
             if b not in cached:
-                raise ValueError(f"train.backbones names {b!r}, which is not in features.backbones {cached}; add it there")
+                raise ValueError(f"{where} names {b!r}, which is not in features.backbones {cached}; add it there")
         return self
 
     @model_validator(mode="after")
     def _grids_fit_the_cae(self):
-        """Every trained backbone's map at features.height x width must fit every CAE variant's kernels."""
+        """Every trained backbone's map at features.height x width must fit the kernels of its CAE variants."""
         from .backbones import output_shape
         from .cae import plan_for, smallest_grid
 
         fp = self.features
-        for b in self.train.backbones:
+        for b, v in sorted({(r[0], r[4]) for r in self.train.runs()}):
             _, h, w = output_shape(b, fp.height, fp.width)
-            for v in self.train.variants:
-                need = smallest_grid(plan_for((h, w), v))
-                if h < need[0] or w < need[1]:
-                    raise ValueError(
-                        f"features.height x width = {fp.height}x{fp.width} gives {b} a {h}x{w} map, too small for "
-                        f"the CAE ({v}) which needs at least {need[0]}x{need[1]}; raise features.height/width"
-                    )
+            need = smallest_grid(plan_for((h, w), v))
+            if h < need[0] or w < need[1]:
+                raise ValueError(
+                    f"features.height x width = {fp.height}x{fp.width} gives {b} a {h}x{w} map, too small for "
+                    f"the CAE ({v}) which needs at least {need[0]}x{need[1]}; raise features.height/width"
+                )
         return self
 
 

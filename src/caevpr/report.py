@@ -292,11 +292,16 @@ PAPER_TABLE3 = Path(__file__).with_name("paper_table3.csv")
 # the paper's method -> (descriptor kind, backbones that are its counterpart, what the paper's one was)
 PAPER_METHODS = {
     "NetVLAD": ("netvlad", ("vgg16",), "NetVLAD (Pitts30k), PCA-whitened to 4096-d"),
-    "AlexNet": ("raw", ("alexnet_matconvnet", "alexnet"), "MatConvNet AlexNet (ImageNet), raw conv5"),
+    "AlexNet": ("raw", ("alexnet_matconvnet", "alexnet_caffenet", "alexnet"), "MatConvNet AlexNet (ImageNet), raw conv5"),
     "VGG16": ("raw", ("vgg16",), "VGG16 of the Pitts30k NetVLAD, raw conv5_3"),
-    "OursA (4096d)": ("cae", ("alexnet_matconvnet", "alexnet"), "CAE 128-128-128 c1 on MatConvNet AlexNet"),
+    "OursA (4096d)": ("cae", ("alexnet_matconvnet", "alexnet_caffenet", "alexnet"), "CAE 128-128-128 c1 on MatConvNet AlexNet"),
     "OursV (4096d)": ("cae", ("vgg16",), "CAE 128-128-128 c1 on the NetVLAD VGG16"),
 }
+
+
+def weights_identities(results: dict[str, PairResults]) -> dict[str, str]:
+    """backbone -> the identity of its weights (e.g. `folder:<name>:sha256=...`), as the evaluation recorded it."""
+    return {b: w for r in results.values() for b, w in r.summary.get("weights", {}).items()}
 
 
 def paper_table3() -> pd.DataFrame:

@@ -1,0 +1,108 @@
+"""configs/real.yaml end to end, in miniature, through `dvc repro`: the real ImageNet AlexNet (../shared/weights)
+on real Nordland and Gardens Point Walking (../shared/data), both read in place.
+
+The miniature changes only what it must: the first 200 frames of each Nordland season (linked in place, so
+the training region is 100 frames), the CAE widths (16, with d3 16 and 4, c2's 2) and 2 epochs, and one PCA
+dimension below the rank of so few training maps. Everything else is the configuration's: AlexNet at the
+paper's 480x640, all 200 places of the three Gardens Point traversals as an evaluation-only dataset, the four
+pairs, three seeds of the main CAE and the 1024-d and c2 variants through `train.extra`, every baseline.
+At 480x640 the raw conv5 must find day_right vs night_right as the direct measurement in
+../shared/weights/README.md does (0.660; random weights about 0.1)."""
+import json
+
+import pandas as pd
+import pytest
+import yaml
+
+from conftest import ROOT, copy_repo, dvc, shared, shared_weights
+
+pytestmark = [pytest.mark.pipeline, pytest.mark.real_data]
+
+REAL = yaml.safe_load((ROOT / "configs/real.yaml").read_text())
+FRAMES = range(10, 2010, 10)  # the first 200 frames of each season
+BACKBONE = "alexnet_caffenet"
+PAIRS = ["summer__winter", "day_left__night_right", "day_right__night_right", "day_left__day_right"]
+
+
+def _small(extra: dict) -> dict:
+    return {**extra, "d1": 16, "d2": 16, "d3": {128: 16, 12: 2}[extra["d3"]]}
+
+
+@pytest.fixture(scope="module")
+def repo(tmp_path_factory):
+    source = shared("nordland_trimmed")
+    shared("gardens_point_walking")
+    shared_weights("alexnet_imagenet_uoguelph")
+    subset = tmp_path_factory.mktemp("nordland_subset")
+    for season in ("summer", "winter"):
+        (subset / season).mkdir()
+        for n in FRAMES:
+            (subset / season / f"images-{n:05d}.png").symlink_to(source / season / f"images-{n:05d}.png")
+
+    def miniature(p):
+        p["data"]["root"] = str(subset)
+        for d in p["data"]["test_datasets"]:
+            d["root"] = str(ROOT / d["root"])  # the copy lives elsewhere: the same ../shared folders
+        for b in p["features"]["backbones"]:
+            b["weights"] = str(ROOT / b["weights"])
+        p["train"].update(d1=[16], d2=[16], d3=[16, 4], epochs=2, eval_every=1)
+        p["train"]["extra"] = [_small(e) for e in p["train"]["extra"]]
+        p["evaluate"]["pca_dims"] = [64]
+
+    repo = copy_repo(tmp_path_factory.mktemp("repo"), miniature, "configs/real.yaml")
+    log = dvc(repo, "repro")
+    for stage in ("split", "features", "baselines", "report", f"train@{BACKBONE}-16-16-16-c1-43",
+                  f"train@{BACKBONE}-16-16-4-c1-43", *(f"train_extra@{i}" for i in range(3)),
+                  *(f"evaluate@{i}" for i in range(4))):
+        assert f"Running stage '{stage}'" in log, stage
+    return repo
+
+
+def scores(repo, pair: str) -> dict:
+    return json.loads((repo / f"reports/eval/{pair}/metrics.json").read_text())
+
+
+def test_the_real_alexnet_finds_gardens_point_by_night(repo):
+    r1 = {p: scores(repo, p)["methods"][f"raw {BACKBONE}"]["R@1"] for p in PAIRS}
+    assert r1["day_right__night_right"] >= 0.6, r1  # random weights: about 0.1
+    assert r1["day_left__day_right"] >= 0.5 and r1["summer__winter"] > 2 * 5 / len(FRAMES), r1  # chance: a 5-frame window
+    assert scores(repo, "day_right__night_right")["queries"] == 200
+
+
+def test_gardens_point_is_evaluation_only_and_nordland_trains(repo):
+    split = pd.read_csv(repo / "data/split/split.csv")
+    gardens = split[split["traversal"].isin(["day_left", "day_right", "night_right"])]
+    assert len(gardens) == 600 and set(gardens["region"]) == {"test"}
+    nordland = split[split["traversal"].isin(["summer", "winter"])]
+    assert set(nordland["region"]) >= {"train", "val", "test"}
+    t1 = pd.read_csv(repo / "reports/tables/table1_datasets.csv")
+    assert {"dbDayLeft vs. qNightRight", "dbDayRight vs. qNightRight", "dbDayLeft vs. qDayRight"} <= set(t1["Dataset"])
+    card = json.loads((repo / f"data/models/{BACKBONE}_16-16-16_c1_s44/model.json").read_text())
+    assert card["training"]["maps"] == int((nordland["region"] == "train").sum())
+
+
+def test_the_weights_identity_is_in_the_store_the_model_card_and_the_landing_page(repo):
+    index = json.loads((repo / f"data/features/{BACKBONE}-480x640/night_right/index.json").read_text())
+    identity = index["weights"]
+    assert identity.startswith("folder:alexnet_imagenet_uoguelph:sha256=") and index["preprocess"].endswith(" mean")
+    assert tuple(index["shape"][1:]) == (256, 28, 38)
+    card = json.loads((repo / f"data/models/{BACKBONE}_16-16-16_c1_s43/model.json").read_text())
+    assert card["weights_identity"] == identity
+    assert identity in (repo / "reports/index.html").read_text()
+    assert scores(repo, "summer__winter")["weights"] == {BACKBONE: identity}
+
+
+def test_every_cae_of_the_configuration_is_scored_and_the_claims_can_be_tested(repo):
+    methods = scores(repo, "day_left__night_right")["methods"]
+    caes = sorted(m for m in methods if m.startswith("cae "))
+    assert caes == sorted(f"cae {BACKBONE} {c}" for c in (
+        "16-16-16_c1_s43", "16-16-16_c1_s44", "16-16-16_c1_s45", "16-16-4_c1_s43", "16-16-2_c2_s43"))
+    t3 = pd.read_csv(repo / "reports/tables/table3_results.csv")
+    main = t3[t3["Method"].str.startswith("OursA 16-16-16 c1")]
+    assert len(main) == 4 and (main["seeds"] == 3).all(), main
+    claims = pd.read_csv(repo / "reports/tables/claims.csv").set_index("claim")
+    assert claims.loc["The c1 encoder beats c2 (Table 2)", "verdict"] != "cannot be tested here"
+    assert not claims["evidence"].str.contains("stand-in backbone").any()
+    vs = pd.read_csv(repo / "reports/tables/paper_vs_run.csv")
+    alexnet = vs[(vs["dataset"] == "Nordland") & (vs["method"] == "AlexNet")]  # OursA's is 128-128-128: not in a miniature
+    assert len(alexnet) == 4 and alexnet["this run"].notna().all() and alexnet["note"].str.contains(BACKBONE).all(), alexnet
