@@ -34,6 +34,16 @@ def shared_weights(path: str) -> Path:
     return shared(path, SHARED_WEIGHTS)
 
 
+def nordland_subset(dst: Path, frames, seasons=("summer", "winter")) -> Path:
+    """A Nordland folder of symbolic links to some frames of ../shared/data/nordland_trimmed (read in place)."""
+    source = shared("nordland_trimmed")
+    for season in seasons:
+        (dst / season).mkdir(parents=True)
+        for n in frames:
+            (dst / season / f"images-{n:05d}.png").symlink_to(source / season / f"images-{n:05d}.png")
+    return dst
+
+
 def smooth_rgb(rng: np.random.Generator, h: int = 48, w: int = 64) -> np.ndarray:
     """A smooth random RGB image (demosaicing is accurate on smooth content)."""
     small = rng.integers(0, 256, (h // 8, w // 8, 3)).astype(np.uint8)

@@ -14,7 +14,7 @@ import pandas as pd
 import pytest
 import yaml
 
-from conftest import ROOT, copy_repo, dvc, shared, shared_weights
+from conftest import ROOT, copy_repo, dvc, nordland_subset, shared, shared_weights
 
 pytestmark = [pytest.mark.pipeline, pytest.mark.real_data]
 
@@ -30,14 +30,9 @@ def _small(extra: dict) -> dict:
 
 @pytest.fixture(scope="module")
 def repo(tmp_path_factory):
-    source = shared("nordland_trimmed")
     shared("gardens_point_walking")
     shared_weights("alexnet_imagenet_uoguelph")
-    subset = tmp_path_factory.mktemp("nordland_subset")
-    for season in ("summer", "winter"):
-        (subset / season).mkdir()
-        for n in FRAMES:
-            (subset / season / f"images-{n:05d}.png").symlink_to(source / season / f"images-{n:05d}.png")
+    subset = nordland_subset(tmp_path_factory.mktemp("nordland_subset"), FRAMES)
 
     def miniature(p):
         p["data"]["root"] = str(subset)

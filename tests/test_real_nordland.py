@@ -8,7 +8,7 @@ import json
 import pandas as pd
 import pytest
 
-from conftest import copy_repo, dvc, shared
+from conftest import copy_repo, dvc, nordland_subset
 
 pytestmark = [pytest.mark.pipeline, pytest.mark.real_data]
 
@@ -19,12 +19,7 @@ CONFIG = "efficientnet_lite0_32-32-16_c1_s43"
 
 @pytest.fixture(scope="module")
 def repo(tmp_path_factory):
-    source = shared("nordland_trimmed")
-    subset = tmp_path_factory.mktemp("nordland_subset")
-    for season in ("summer", "winter"):
-        (subset / season).mkdir()
-        for n in FRAMES:
-            (subset / season / f"images-{n:05d}.png").symlink_to(source / season / f"images-{n:05d}.png")
+    subset = nordland_subset(tmp_path_factory.mktemp("nordland_subset"), FRAMES)
 
     def small(p):
         p["data"]["root"] = str(subset)
