@@ -4,11 +4,12 @@ Usage: python bench/stages.py [REPORTS_DIR, default reports]
 """
 from __future__ import annotations
 
-import json
 import sys
 from pathlib import Path
 
 import pandas as pd
+
+from caevpr.notebook import duration
 
 STAGES = {"00": "demo", "01": "split", "02": "features", "03": "training", "04": "PCA baselines",
           "05": "evaluation", "06": "report"}
@@ -17,7 +18,7 @@ STAGES = {"00": "demo", "01": "split", "02": "features", "03": "training", "04":
 def stage_seconds(reports: str | Path) -> pd.DataFrame:
     """One row per rendered notebook: its name, the stage it belongs to (by its number) and its seconds."""
     rows = [{"notebook": nb.stem, "stage": STAGES.get(nb.stem[:2], nb.stem),
-             "seconds": json.loads(nb.read_text())["metadata"]["papermill"]["duration"]}
+             "seconds": duration(nb)}
             for nb in sorted(Path(reports).glob("0*.ipynb"))]
     if not rows:
         raise SystemExit(f"no rendered stage notebooks (0*.ipynb) in {reports}: run dvc repro there first")

@@ -130,7 +130,10 @@ def test_the_readme_is_a_front_door():
 
 
 def test_the_table_3_shown_in_docs_results_is_the_published_run_file():
-    """docs/results.md shows the Nordland Table 3 inline; it must be docs/results/nordland/table3_results.md as
-    the run wrote it, not a copy edited by hand or left behind when the file was republished."""
-    published = (ROOT / "docs/results/nordland/table3_results.md").read_text().strip()
-    assert published in (ROOT / "docs/results.md").read_text()
+    """docs/results.md shows each published run's Table 3 inline; it must be docs/results/<name>/table3_results.md
+    as the run wrote it, not a copy edited by hand or left behind when the run was republished."""
+    shown = (ROOT / "docs/results.md").read_text()
+    published = sorted((ROOT / "docs/results").glob("*/table3_results.md"))
+    assert published
+    for table in published:
+        assert table.read_text().strip() in shown, table

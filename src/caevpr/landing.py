@@ -9,7 +9,6 @@ from __future__ import annotations
 import html
 import json
 import re
-import subprocess
 from dataclasses import dataclass, field
 from datetime import date
 from pathlib import Path
@@ -17,6 +16,7 @@ from pathlib import Path
 import pandas as pd
 
 from .io import atomic_write
+from .notebook import describe_commit, git_state
 from .plots import figure_title
 
 STYLE = """body{font-family:system-ui,sans-serif;max-width:1200px;margin:2em auto;padding:0 1em;color:#222}
@@ -58,15 +58,8 @@ class RunInfo:
 
 
 def commit(root: str | Path = ".") -> str:
-    """The checked-out commit, `+ local changes` when code, notebooks or params differ from it."""
-    def git(*args):
-        return subprocess.run(["git", *args], cwd=root, capture_output=True, text=True)
-
-    head = git("log", "-1", "--format=%h (%cs)")
-    if head.returncode != 0:
-        return "unknown (not a git checkout)"
-    dirty = git("status", "--porcelain", "--", "src", "notebooks", "dvc.yaml", "params.yaml").stdout.strip()
-    return f"commit {head.stdout.strip()}" + (" + local changes to code, notebooks or params" if dirty else "")
+    """The checked-out commit, and the code, notebook or params files that differ from it."""
+    return describe_commit(git_state(root))
 
 
 def machines(provenance_dir: str | Path) -> list[str]:

@@ -3,8 +3,9 @@
 Used by every stage in dvc.yaml: `python -m caevpr.notebook notebooks/01_split.ipynb [-p key value ...]`.
 The rendered notebook is written under a temporary name and renamed only when it ran to the end, so a
 failed run never leaves a report that looks complete (papermill keeps the failed copy as *.failed.ipynb).
-Beside it, `reports/provenance/<notebook>.json` records the package versions and the device that ran it
-(a DVC output, so dvc.lock tracks it; no timestamps, so two runs on one machine give the same bytes).
+Beside it, `reports/provenance/<notebook>.json` records the commit, the package versions and the device that
+ran it (a DVC output, so dvc.lock tracks it; no timestamps, so two runs of one commit on one machine give the
+same bytes).
 Every stage notebook starts with `notebook.setup()`, so it also runs cell by cell in JupyterLab, whose kernels
 start in `notebooks/`: paths are resolved from the repository root, as under DVC.
 """
@@ -13,6 +14,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import subprocess
 import sys
 from pathlib import Path
 
@@ -57,8 +59,41 @@ def tidy(nb) -> None:
             cell.outputs = [o for o in cell.outputs if not (o.output_type == "stream" and not o.text.strip())]
 
 
+# what a run's code is: a change to one of these is a change to what the pipeline computes
+CODE = ("src", "notebooks", "dvc.yaml", "params.yaml")
+
+
+def git_state(root: str | Path = ".") -> dict:
+    """The checked-out commit (short hash and date) and which of its CODE paths differ from it, or
+    `{"commit": None}` outside a git checkout."""
+    def git(*args):
+        return subprocess.run(["git", *args], cwd=root, capture_output=True, text=True)
+
+    head = git("log", "-1", "--format=%h %cs")
+    if head.returncode != 0:
+        return {"commit": None, "date": None, "local changes": []}
+    sha, day = head.stdout.split()
+    changed = git("status", "--porcelain", "--", *CODE).stdout.splitlines()
+    return {"commit": sha, "date": day, "local changes": sorted(line[3:] for line in changed)}
+
+
+def describe_commit(c: dict) -> str:
+    """`git_state()` as one phrase: `commit 0d80269 (2026-12-18) + local changes to params.yaml`."""
+    if not c.get("commit"):
+        return "unknown (not a git checkout)"
+    changes = c.get("local changes") or []
+    shown = ", ".join(changes[:3]) + (f" and {len(changes) - 3} more" if len(changes) > 3 else "")
+    return f"commit {c['commit']} ({c['date']})" + (f" + local changes to {shown}" if changes else "")
+
+
+def duration(rendered: str | Path) -> float:
+    """Seconds a rendered stage notebook ran (papermill's record in its metadata)."""
+    return float(json.loads(Path(rendered).read_text())["metadata"]["papermill"]["duration"])
+
+
 def provenance() -> dict:
-    """Python, the pinned packages' installed versions, and the device (CPU model and threads, or the GPU)."""
+    """The commit, Python, the pinned packages' installed versions, and the device (CPU model and threads, or
+    the GPU)."""
     import importlib.metadata
     import platform
 
@@ -75,7 +110,7 @@ def provenance() -> dict:
     except (OSError, StopIteration):
         cpu = platform.processor() or "unknown"
     gpu = torch.cuda.get_device_name(0) if torch.cuda.is_available() else None
-    return {"python": platform.python_version(), "platform": f"{platform.system()} {platform.machine()}",
+    return {**git_state(), "python": platform.python_version(), "platform": f"{platform.system()} {platform.machine()}",
             "packages": versions, "cpu": cpu, "torch threads": torch.get_num_threads(), "cuda device": gpu}
 
 

@@ -1,0 +1,187 @@
+"""Publish a finished run into `docs/results/<name>/`: its tables, figures, metrics, training histories and
+every stage's provenance, each file checked against the run's dvc.lock, with a README naming per stage the
+commit, the machine and the seconds it ran.
+
+    python -m caevpr.publish RUN_DIR NAME [--to docs/results]
+
+RUN_DIR is a checkout where `dvc repro` finished (its dvc.lock, params.yaml and reports/). Only what the
+pipeline wrote is published: a file whose md5 is not the one its stage recorded in dvc.lock (edited by hand,
+or left from another run) stops the publication with its name. Left out on purpose: Figure 1 and the rendered
+notebooks (they show the dataset's images) and reports/eval (one row per query image). The folder is written
+under a temporary name and replaces the old one only when complete.
+"""
+from __future__ import annotations
+
+import argparse
+import hashlib
+import json
+import shutil
+import sys
+from dataclasses import dataclass
+from pathlib import Path
+
+import pandas as pd
+import yaml
+
+from .io import atomic_dir, atomic_write
+from .notebook import describe_commit, duration
+
+# (pattern under reports/, folder in the publication, needed): the tables and figures stay at the top, flat,
+# so that docs/results.md links them as results/<name>/<file>
+PUBLISHED = (
+    ("tables/*.md", ".", True), ("tables/*.csv", "tables", True),
+    ("figures/fig[4-7]_*.png", ".", True), ("figures/train_*.png", ".", False),
+    ("metrics/*.json", "metrics", True), ("train/*.csv", "train", False),
+    ("provenance/*.json", "provenance", True),
+)
+NEEDED_TABLES = ("table1_datasets", "table3_results", "comparisons", "claims", "paper_vs_run")
+
+
+class PublishError(ValueError):
+    """A run that cannot be published as it is: the message names the file and what to do."""
+
+
+@dataclass(frozen=True)
+class Stage:
+    """One rendered stage notebook of the run and where it ran."""
+
+    notebook: str
+    commit: str
+    machine: str
+    seconds: float | None
+
+
+def _md5(path: Path) -> str:
+    h = hashlib.md5()
+    with open(path, "rb") as f:
+        for chunk in iter(lambda: f.read(1 << 20), b""):
+            h.update(chunk)
+    return h.hexdigest()
+
+
+def locked_outs(run: Path) -> dict[str, str]:
+    """path -> md5 of every file output that dvc.lock records for the stages dvc.yaml defines now (dvc.lock
+    keeps the entries of stages that were renamed or removed; those are not the run)."""
+    lock_file = run / "dvc.lock"
+    if not lock_file.is_file():
+        raise PublishError(f"{lock_file} not found: publish a folder where `dvc repro` has run")
+    from dvc.repo import Repo
+
+    with Repo(str(run)) as repo:
+        current = {s.name for s in repo.index.stages}
+    lock = yaml.safe_load(lock_file.read_text())["stages"]
+    return {o["path"]: o["md5"] for name, stage in lock.items() if name in current
+            for o in stage.get("outs", []) if "md5" in o and not o["md5"].endswith(".dir")}
+
+
+def machine(prov: dict) -> str:
+    """A stage's machine as provenance records it: CPU and threads, and the GPU if one was used."""
+    return f"{prov.get('cpu', '?')}, {prov.get('torch threads', '?')} threads" + (
+        f", {prov['cuda device']}" if prov.get("cuda device") else "")
+
+
+def stages(reports: Path) -> list[Stage]:
+    """Every stage notebook's provenance, in pipeline order."""
+    out = []
+    for f in sorted((reports / "provenance").glob("*.json")):
+        prov = json.loads(f.read_text())
+        rendered = reports / f"{f.stem}.ipynb"
+        out.append(Stage(
+            notebook=f.stem,
+            commit=describe_commit(prov) if "commit" in prov else "not recorded (provenance before it named commits)",
+            machine=machine(prov), seconds=duration(rendered) if rendered.is_file() else None))
+    return out
+
+
+def selected(run: Path) -> list[tuple[Path, str]]:
+    """(source file, folder in the publication) of everything published, checked for the tables it needs."""
+    reports = run / "reports"
+    files = []
+    for pattern, folder, needed in PUBLISHED:
+        found = sorted(reports.glob(pattern))
+        if needed and not found:
+            raise PublishError(f"no {reports / pattern}: the run is not complete; run `dvc repro` in {run}")
+        files += [(f, folder) for f in found]
+    names = {f.stem for f, _ in files if f.suffix == ".md"}
+    missing = [t for t in NEEDED_TABLES if t not in names]
+    if missing:
+        raise PublishError(f"{reports / 'tables'} lacks {', '.join(missing)} (.md): the report stage has not finished; "
+                           f"run `dvc repro` in {run}")
+    return files
+
+
+def verify(run: Path, files: list[tuple[Path, str]]) -> None:
+    """Every file that is a stage output must have the md5 its stage recorded in dvc.lock."""
+    outs = locked_outs(run)
+    for f, _ in files:
+        rel = f.relative_to(run).as_posix()
+        if rel not in outs:
+            raise PublishError(f"{f} is not an output of any stage in {run / 'dvc.lock'}: left from another run? "
+                               f"Delete it, or run `dvc repro` in {run}")
+        if _md5(f) != outs[rel]:
+            raise PublishError(f"{f} differs from what its stage wrote (md5 in {run / 'dvc.lock'}): edited or stale; "
+                               f"run `dvc repro` in {run} to remake it")
+
+
+def readme(name: str, source: str, runs: list[Stage]) -> str:
+    """The publication's README: where it came from, each stage's commit, machine and seconds, its files."""
+    table = pd.DataFrame([{"stage notebook": s.notebook, "commit": s.commit, "machine": s.machine,
+                           "seconds": "–" if s.seconds is None else f"{s.seconds:.0f}"} for s in runs])
+    lines = [
+        f"# {name}: a published run",
+        "",
+        f"Published by `python -m caevpr.publish {source} {name}` from that run's `reports/`: every file here is a",
+        "stage output whose md5 equals the one in the run's `dvc.lock` (copied here with `params.yaml`). Each stage's",
+        "provenance names the commit and machine of the stage's last run; a stage that resumed a checkpoint made",
+        "earlier (the training) names where it finished. Figure 1 and the rendered notebooks show the dataset's images",
+        "and are not published.",
+        "",
+        table.to_markdown(index=False),
+        "",
+        f"Stage notebooks in all: {sum(s.seconds or 0 for s in runs):.0f} s.",
+        "",
+        "Here: the tables (Markdown; CSV in `tables/`), Figures 4-7 and the training curves, `metrics/` (what",
+        "`dvc metrics show` reads), `train/` (per-epoch training histories), `provenance/` (one file per stage",
+        "notebook), and the run's `params.yaml` and `dvc.lock`.",
+        "",
+    ]
+    return "\n".join(lines)
+
+
+def publish(run: str | Path, name: str, to: str | Path = "docs/results") -> Path:
+    """Copy the run's results into `to/name` (replacing it whole) after checking them; returns the folder."""
+    source, run = str(run), Path(run).resolve()
+    if not name or "/" in name or name.startswith("."):
+        raise PublishError(f"publication name {name!r}: use a plain folder name such as 'nordland' or 'real_alexnet'")
+    files = selected(run)
+    verify(run, files)
+    runs = stages(run / "reports")
+    target = Path(to) / name
+    with atomic_dir(target) as tmp:
+        for f, folder in files:
+            (tmp / folder).mkdir(parents=True, exist_ok=True)
+            shutil.copyfile(f, tmp / folder / f.name)
+        for extra in ("params.yaml", "dvc.lock"):
+            shutil.copyfile(run / extra, tmp / extra)
+        with atomic_write(tmp / "README.md") as t:
+            t.write_text(readme(name, source, runs))
+    return target
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("run", help="a checkout where dvc repro has run")
+    ap.add_argument("name", help="folder name under --to")
+    ap.add_argument("--to", default="docs/results")
+    args = ap.parse_args(argv)
+    try:
+        target = publish(args.run, args.name, args.to)
+    except PublishError as e:
+        print(f"caevpr.publish: {e}", file=sys.stderr)
+        return 2
+    print(f"published {args.run} -> {target}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,98 @@
+"""caevpr.publish on the committed default run: what it copies, the README's provenance, and the runs it refuses."""
+from __future__ import annotations
+
+import hashlib
+import json
+import shutil
+import subprocess
+from pathlib import Path
+
+import pytest
+import yaml
+
+from caevpr.publish import PublishError, main, publish
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+@pytest.fixture()
+def run(tmp_path) -> Path:
+    """A copy of the committed default run's pipeline files and reports/ (no data: publishing reads none)."""
+    run = tmp_path / "run"
+    run.mkdir()
+    for f in ("dvc.yaml", "dvc.lock", "params.yaml"):
+        shutil.copyfile(ROOT / f, run / f)
+    shutil.copytree(ROOT / ".dvc", run / ".dvc", ignore=shutil.ignore_patterns("cache", "tmp"))
+    shutil.copytree(ROOT / "reports", run / "reports")
+    subprocess.run(["git", "init", "-q"], cwd=run, check=True)
+    return run
+
+
+def test_publishes_the_tables_figures_metrics_and_provenance_as_the_run_wrote_them(run, tmp_path):
+    out = publish(run, "default", tmp_path / "results")
+    for name in ("table1_datasets.md", "table3_results.md", "claims.md", "comparisons.md", "paper_vs_run.md",
+                 "fig5_ap_vs_dimension.png", "fig7_precision_recall.png", "tables/table3_results.csv",
+                 "metrics/eval_night__snow.json", "provenance/04_baselines.json", "params.yaml", "dvc.lock"):
+        assert (out / name).is_file(), name
+    copied = [f for f in out.rglob("*") if f.is_file() and f.name != "README.md"]
+    for f in copied:
+        rel = f.relative_to(out)
+        source = next(p for p in (run / rel, *(run / "reports").rglob(rel.name)) if p.is_file())
+        assert f.read_bytes() == source.read_bytes(), rel
+    # images of the dataset and per-query results stay out
+    assert not list(out.rglob("fig1_*")) and not list(out.rglob("*.ipynb")) and not list(out.rglob("*.html"))
+    assert not list(out.rglob("retrievals.csv"))
+    readme = (out / "README.md").read_text()
+    provenance = sorted((run / "reports/provenance").glob("*.json"))
+    for p in provenance:
+        row = next(line for line in readme.splitlines() if line.startswith(f"| {p.stem} "))
+        assert json.loads(p.read_text())["cpu"] in row
+        seconds = json.loads((run / "reports" / f"{p.stem}.ipynb").read_text())["metadata"]["papermill"]["duration"]
+        assert row.rstrip(" |").endswith(f"{seconds:.0f}")
+
+
+def test_a_stage_whose_provenance_names_its_commit_shows_it(run, tmp_path):
+    p = run / "reports/provenance/06_report.json"
+    prov = json.loads(p.read_text())
+    prov.update({"commit": "abc1234", "date": "2026-12-18", "local changes": ["params.yaml"]})
+    p.write_text(json.dumps(prov, indent=1))
+    # the provenance file is a stage output: record its new md5 as `dvc commit` would
+    lock = yaml.safe_load((run / "dvc.lock").read_text())
+    out = next(o for o in lock["stages"]["report"]["outs"] if o["path"] == "reports/provenance/06_report.json")
+    out["md5"] = hashlib.md5(p.read_bytes()).hexdigest()
+    (run / "dvc.lock").write_text(yaml.safe_dump(lock))
+    readme = (publish(run, "default", tmp_path / "results") / "README.md").read_text()
+    assert "commit abc1234 (2026-12-18) + local changes to params.yaml" in readme
+
+
+def test_a_file_edited_after_the_run_is_refused_and_the_old_publication_kept(run, tmp_path):
+    out = publish(run, "default", tmp_path / "results")
+    table = run / "reports/tables/table3_results.md"
+    table.write_text(table.read_text().replace("0.", "0.9", 1))
+    with pytest.raises(PublishError, match="table3_results.md differs from what its stage wrote"):
+        publish(run, "default", tmp_path / "results")
+    assert (out / "table3_results.md").read_bytes() == (ROOT / "reports/tables/table3_results.md").read_bytes()
+    assert not list((tmp_path / "results").glob(".default.tmp*"))
+
+
+def test_a_file_no_stage_wrote_is_refused(run, tmp_path):
+    shutil.copyfile(run / "reports/figures/fig5_ap_vs_dimension.png", run / "reports/figures/fig5_old.png")
+    with pytest.raises(PublishError, match="fig5_old.png is not an output of any stage"):
+        publish(run, "default", tmp_path / "results")
+
+
+def test_an_unfinished_run_is_refused_with_what_to_do(run, tmp_path, capsys):
+    (run / "reports/tables/claims.md").unlink()
+    assert main([str(run), "default", "--to", str(tmp_path / "results")]) == 2
+    err = capsys.readouterr().err
+    assert "lacks claims" in err and "dvc repro" in err
+    assert not (tmp_path / "results/default").exists()
+    with pytest.raises(PublishError, match="plain folder name"):
+        publish(run, "../elsewhere", tmp_path / "results")
+
+
+def test_republishing_replaces_the_whole_folder(run, tmp_path):
+    out = publish(run, "default", tmp_path / "results")
+    (out / "stale.md").write_text("left from an older publication")
+    publish(run, "default", tmp_path / "results")
+    assert not (out / "stale.md").exists() and (out / "README.md").is_file()
