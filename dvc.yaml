@@ -167,6 +167,7 @@ stages:
     deps:
       - notebooks/04_baselines.ipynb
       - src/caevpr/notebook.py
+      - src/caevpr/progress.py
       - src/caevpr/params.py
       - src/caevpr/baselines.py
       - src/caevpr/methods.py
@@ -204,6 +205,7 @@ stages:
       deps:
         - notebooks/05_evaluate.ipynb
         - src/caevpr/notebook.py
+        - src/caevpr/progress.py
         - src/caevpr/params.py
         - src/caevpr/evaluate.py
         - src/caevpr/methods.py
@@ -259,6 +261,8 @@ stages:
     deps:
       - notebooks/06_report.ipynb
       - src/caevpr/notebook.py
+      - src/caevpr/summary.py
+      - src/caevpr/progress.py
       - src/caevpr/params.py
       - src/caevpr/report.py
       - src/caevpr/paper_table3.csv

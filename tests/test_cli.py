@@ -5,6 +5,8 @@ real pipeline run in test_pipeline.py."""
 from __future__ import annotations
 
 import json
+import os
+import subprocess
 from dataclasses import replace
 from pathlib import Path
 
@@ -80,6 +82,55 @@ def test_a_killed_describe_resumes_from_its_saved_chunks(model, images, tmp_path
     again = describer.describe(imgs, partial, chunk=2)
     assert (again[:2] == 7).all() and np.allclose(again[2:], full[2:])
     assert np.allclose(describer.describe(imgs[:4], partial, chunk=2), full[:4])  # other images: starts over
+
+
+def test_describe_on_a_full_disk_says_so_in_one_line_and_the_rerun_resumes(model, images, tmp_path, capsys, monkeypatch):
+    """numpy's short write (`OSError: 51200 requested and 23520 written`, no errno) injected at the third chunk:
+    one line naming the folder, no traceback; the two finished chunks are kept and reused."""
+    _run(capsys, "describe", "--model", model, images / "db", "--out", tmp_path / "clean.npy", "--chunk", 1)
+    real, saved = np.save, []
+
+    def short_at_the_third_chunk(fh, arr, *args, **kwargs):
+        if len(saved) == 2:
+            raise OSError("51200 requested and 23520 written")
+        saved.append(1)
+        real(fh, arr, *args, **kwargs)
+
+    monkeypatch.setattr(D.np, "save", short_at_the_third_chunk)
+    out = tmp_path / "full" / "db.npy"
+    code, _, err = _run(capsys, "describe", "--model", model, images / "db", "--out", out, "--chunk", 1)
+    partial = out.with_name(".db.npy.partial")
+    said = [line for line in err.splitlines() if line.startswith("caevpr describe:")]  # (the rest: the progress bar)
+    assert code == 2 and len(said) == 1 and "Traceback" not in err, err
+    assert said[0].startswith(f"caevpr describe: {partial}: disk full: writing chunk-000002.npy needed ")
+    assert "free there" in said[0] and "rerun: it resumes" in said[0]
+    assert sorted(f.name for f in partial.glob("chunk-*")) == ["chunk-000000.npy", "chunk-000001.npy"] and not out.exists()
+    monkeypatch.setattr(D.np, "save", real)
+    assert _run(capsys, "describe", "--model", model, images / "db", "--out", out, "--chunk", 1)[0] == 0
+    assert np.array_equal(np.load(out), np.load(tmp_path / "clean.npy"))
+
+
+def test_describe_into_a_small_real_filesystem_stops_cleanly_and_resumes_when_it_grows(model, images, tmp_path, capsys):
+    """The same on a real full disk: a 12 KB tmpfs (three pages: the identity file and two chunks)."""
+    small = tmp_path / "small"
+    small.mkdir()
+    mount = subprocess.run(["mount", "-t", "tmpfs", "-o", "size=12k", "tmpfs", str(small)], capture_output=True, text=True)
+    if os.geteuid() != 0 or mount.returncode != 0:
+        pytest.skip(f"cannot mount a small tmpfs here (needs root and CAP_SYS_ADMIN): {mount.stderr.strip()}")
+    try:
+        out = small / "db.npy"
+        code, _, err = _run(capsys, "describe", "--model", model, images / "db", "--out", out, "--chunk", 1)
+        assert code == 2 and "disk full" in err and str(small) in err and "Traceback" not in err, err
+        kept = sorted(f.name for f in (small / ".db.npy.partial").glob("chunk-*"))
+        assert kept and not out.exists() and not list(small.rglob(".*tmp*"))
+        subprocess.run(["mount", "-o", "remount,size=1m", str(small)], check=True)
+        code, outp, err = _run(capsys, "describe", "--model", model, images / "db", "--out", out, "--chunk", 1)
+        assert code == 0, err
+        clean = tmp_path / "clean.npy"
+        _run(capsys, "describe", "--model", model, images / "db", "--out", clean, "--chunk", 1)
+        assert np.array_equal(np.load(out), np.load(clean))
+    finally:
+        subprocess.run(["umount", str(small)], capture_output=True)
 
 
 def test_match_writes_hloc_pairs_and_refuses_descriptors_of_another_dimension(model, images, tmp_path, capsys):

@@ -1,4 +1,5 @@
-"""The feature store: contents, stale-store detection, resuming after SIGKILL, and the bf16 fast path."""
+"""The feature store: contents, stale-store detection, resuming after SIGKILL or a full disk, and the bf16 fast path."""
+import errno
 import json
 import os
 import signal
@@ -15,6 +16,7 @@ from skimage import data as skdata
 
 from caevpr import backbones as B
 from caevpr import features as F
+from caevpr.io import DiskFull, size
 from conftest import ROOT, smooth_rgb
 
 H, W = 64, 96
@@ -231,3 +233,32 @@ def test_store_filled_by_two_processes_by_image_range_equals_one_run(tmp_path, l
     assert calls == []  # the two parts covered every batch
     assert _same_bytes_as_one_run(joined, lite0, images, tmp_path, workers=0)
     assert sorted(p.name for p in joined.path.iterdir()) == [F.INDEX, F.MAPS]
+
+
+def test_a_full_disk_stops_the_store_with_one_line_and_the_rerun_completes_it(tmp_path, lite0, monkeypatch):
+    """ENOSPC injected in the third batch's write, after part of its bytes: one line naming the folder, what the
+    store still needed and what is free; nothing published; the rerun computes only the missing batches."""
+    images = _images(tmp_path / "img", 8)
+    target = tmp_path / "full" / "trav"
+    real, written = F._write_batch, []
+
+    def full_at_the_third_batch(fh, at, maps):
+        if len(written) == 2:
+            fh.seek(at)
+            fh.write(maps.tobytes()[:100])
+            raise OSError(errno.ENOSPC, "No space left on device")
+        written.append(at)
+        real(fh, at, maps)
+
+    monkeypatch.setattr(F, "_write_batch", full_at_the_third_batch)
+    with pytest.raises(DiskFull) as err:
+        F.extract(lite0, images, target, height=H, width=W, batch_size=2, workers=0, fast=False)
+    row_bytes = 112 * 4 * 6 * 2  # the map of one image, float16
+    message = str(err.value)
+    assert message.startswith(f"{target.parent}: disk full: the 8-image store trav needed {size(4 * row_bytes)}, ")
+    assert " free there. " in message and "rerun: it resumes where it stopped" in message and "\n" not in message
+    assert not target.exists()
+    monkeypatch.setattr(F, "_write_batch", lambda fh, at, maps: (written.append(at), real(fh, at, maps)))
+    store = F.extract(lite0, images, target, height=H, width=W, batch_size=2, workers=0, fast=False)
+    assert len(written) == 4  # two before the fault, the other two after it
+    assert _same_bytes_as_one_run(store, lite0, images, tmp_path, workers=0)

@@ -1,5 +1,6 @@
 """`dvc repro` end to end on a tiny demo town, in a temporary copy of the repository."""
 import json
+import re
 import sys
 from pathlib import Path
 
@@ -29,8 +30,13 @@ STORE = "data/features/efficientnet_lite0-256x192"
 CONFIG = "efficientnet_lite0_8-8-4_c1_s43"
 
 
-def test_repro_runs_every_stage_then_is_a_no_op(repo):
-    log = dvc(repo, "repro")
+@pytest.fixture(scope="module")
+def log(repo) -> str:
+    """The terminal output (captured) of the first `dvc repro` in the copy."""
+    return dvc(repo, "repro")
+
+
+def test_repro_runs_every_stage_then_is_a_no_op(repo, log):
     for stage in STAGES:
         assert f"Running stage '{stage}'" in log
     for f in ("reports/00_demo.ipynb", "reports/00_demo.html", "reports/01_split.html",
@@ -60,6 +66,35 @@ def test_repro_runs_every_stage_then_is_a_no_op(repo):
     assert "OursE 8-8-4 c1 (4-d)" in (repo / "reports/tables/table3_results.md").read_text()
     again = dvc(repo, "repro")
     assert "Running stage" not in again and "up to date" in again
+    # what the terminal showed while the stages ran (captured, so a log: one line per update)
+    assert "IPKernelApp" not in log and "WARNING" not in log
+    for line in (rf"{CONFIG} epoch 2/2: train loss \d\.\d{{4}}, val loss \d\.\d{{4}}, val R@1 \d\.\d{{3}}, \d+ s, ETA 0 min",
+                 r"efficientnet_lite0 snow: (\d+)/\1 img \[[0-9:]+<00:00, +[0-9.]+ ?img/s\]",  # a store's last line
+                 r"baselines efficientnet_lite0: pca-256 fitted, \d+ components of \d+ training maps",
+                 r"evaluate night__snow: OursE 8-8-4 c1 \(4-d\): R@1 \d\.\d{3}, AP \d\.\d{3}"):
+        assert re.search(line, log), (line, log[-3000:])
+
+
+def test_the_run_ends_with_a_summary_that_also_heads_the_landing_page(repo, log):
+    """Per pair the headline CAE's, the raw map's and the PCA rival's R@1 with intervals as the evaluation saved
+    them, the claims' verdicts as the claims table has them, and where the results are."""
+    import html
+
+    summary = log[log.index("Summary (R@1"):].splitlines()
+    summary = summary[:next(i for i, line in enumerate(summary) if line.startswith("All tables")) + 1]
+    saved = json.loads((repo / "reports/eval/night__snow/metrics.json").read_text())["methods"]
+    cae, raw = saved["cae efficientnet_lite0 8-8-4_c1_s43"], saved["raw efficientnet_lite0"]
+    line = next(x for x in summary if x.strip().startswith("dbNight vs. qSnow:"))
+    for m in (cae, raw):
+        assert f"{m['label']} R@1 {m['R@1']:.3f} [{m['R@1 low']:.3f}, {m['R@1 high']:.3f}]" in line
+    claims = pd.read_csv(repo / "reports/tables/claims.csv")
+    for verdict, claim in zip(claims["verdict"], claims["claim"]):
+        assert any(x.split() == [*verdict.split(), *claim.split()] for x in summary), claim
+    assert summary[-1].endswith("reports/index.html")
+    page = (repo / "reports/index.html").read_text()
+    shown = page[page.index("<pre class='summary'>") + len("<pre class='summary'>"):page.index("</pre>")]
+    assert html.unescape(shown).splitlines() == summary
+    assert page.index("<h2>Summary</h2>") < page.index("Table 3")
 
 
 def test_rendered_notebooks_carry_no_warning_box_and_no_machine_paths(repo):
@@ -71,6 +106,7 @@ def test_rendered_notebooks_carry_no_warning_box_and_no_machine_paths(repo):
         assert str(repo) not in text and sys.prefix not in text and str(Path.home()) + "/" not in text, nb.name
         stderr = [o for c in json.loads(text)["cells"] for o in c.get("outputs", []) if o.get("name") == "stderr"]
         assert not stderr, (nb.name, stderr[:2])
+        assert " epoch 1/2: train loss" not in text and "evaluate night__snow:" not in text, nb.name  # terminal only
     features = json.loads((repo / "reports/02_features.ipynb").read_text())
     bars = [o["text"] for c in features["cells"] for o in c.get("outputs", []) if o.get("name") == "stdout"]
     assert any("100%" in "".join(t) and "\r" not in "".join(t) for t in bars)  # the bars' last state, as text

@@ -108,3 +108,22 @@ def test_an_evaluation_killed_at_a_random_point_publishes_nothing_and_reruns_the
     assert "Running stage 'evaluate@0'" in log or "up to date" in log
     assert {p.relative_to(out): p.read_bytes() for p in out.rglob("*") if p.is_file()} == complete
     assert (repo / f"reports/metrics/eval_{PAIR}.json").read_bytes() == first[f"eval_{PAIR}.json"]
+
+
+def test_a_stage_notebook_stopped_by_a_full_disk_ends_with_its_one_line(tmp_path):
+    """caevpr.notebook prints a DiskFull raised in a stage notebook as one line (no cell traceback), exits 1
+    and publishes no rendered report."""
+    import nbformat
+
+    nb = nbformat.v4.new_notebook(metadata={"kernelspec": {"name": "caevpr", "display_name": "caevpr", "language": "python"}})
+    nb.cells = [nbformat.v4.new_code_cell("x = 1", metadata={"tags": ["parameters"]}),
+                nbformat.v4.new_code_cell("from caevpr.io import DiskFull\n"
+                                          "raise DiskFull('data/models/x: disk full: writing state.pt needed 24.5 MB, 0 B free there.')")]
+    nbformat.write(nb, tmp_path / "stage.ipynb")
+    env = dict(os.environ, PATH=f"{Path(sys.executable).parent}{os.pathsep}{os.environ['PATH']}")
+    out = subprocess.run([sys.executable, "-m", "caevpr.notebook", "stage.ipynb", "--out-dir", "reports"], cwd=tmp_path,
+                         env=env, capture_output=True, text=True)
+    assert out.returncode == 1, out.stderr
+    assert out.stderr.strip().splitlines() == [
+        "stage.ipynb: data/models/x: disk full: writing state.pt needed 24.5 MB, 0 B free there."]
+    assert not (tmp_path / "reports/stage.ipynb").exists() and (tmp_path / "reports/stage.failed.ipynb").exists()

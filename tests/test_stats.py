@@ -164,7 +164,7 @@ def test_the_claims_judge_the_paper_encoder_not_a_larger_c2_ablation():
         ("a", "cae b 8-8-64_c1", "OursA 8-8-64 c1 (4096-d)", 4096, 0.60, 0.55, 0.52, 0.25, 0.32),
         ("a", "cae b 8-8-12_c2", "OursA 8-8-12 c2 (8448-d)", 8448, 0.30, 0.25, 0.20, 0.01, 0.01),
     ])
-    assert list(claims._largest_caes(scores)["label"]) == ["OursA 8-8-64 c1 (4096-d)"]
+    assert list(claims.largest_caes(scores)["label"]) == ["OursA 8-8-64 c1 (4096-d)"]
     v = claims.check(scores, pd.DataFrame(columns=["A", "B"])).set_index("claim")["verdict"]
     assert v["True and false matches are further apart in L2 distance than with the raw map (Figure 6)"] == "holds"
     assert v["The c1 encoder beats c2 (Table 2)"] == "holds"

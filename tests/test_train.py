@@ -1,4 +1,5 @@
-"""CAE training: training region only, reproducible, resumable after SIGKILL, and stopping on divergence."""
+"""CAE training: training region only, reproducible, resumable after SIGKILL or a full disk, and stopping on divergence."""
+import errno
 import json
 import os
 import signal
@@ -14,6 +15,7 @@ from caevpr import features as F
 from caevpr import split as S
 from caevpr import train as T
 from caevpr.data import EvalPair, Traversal
+from caevpr.io import DiskFull, size
 from caevpr.params import TrainParams
 from conftest import ROOT
 
@@ -122,6 +124,37 @@ def test_a_killed_run_resumes_and_ends_with_the_same_weights(tmp_path):
         assert torch.equal(v, _weights(tmp_path / "killed")[k]), k
     cols = ["epoch", "train_loss", "val_loss", "val_r1", "val_r5"]
     assert resumed.history[cols].equals(whole.history[cols])
+
+
+def test_a_full_disk_at_a_checkpoint_stops_with_one_line_and_the_rerun_resumes(tmp_path, monkeypatch, capsys):
+    """ENOSPC injected while epoch 3's checkpoint is written (after 1000 of its bytes): one line naming the
+    folder, the checkpoint's size and the free space; epoch 2's checkpoint is kept whole; the rerun resumes it
+    and ends with the weights of an uninterrupted run."""
+    whole = _run(tmp_path, "whole", _params())
+    real = torch.save
+
+    def full_at_epoch_3(obj, f, *args, **kwargs):
+        if isinstance(obj, dict) and obj.get("epoch") == 3 and "optimizer" in obj:
+            Path(f).write_bytes(b"x" * 1000)
+            raise OSError(errno.ENOSPC, "No space left on device")
+        return real(obj, f, *args, **kwargs)
+
+    monkeypatch.setattr(T.torch, "save", full_at_epoch_3)
+    with pytest.raises(DiskFull) as err:
+        _run(tmp_path, "full", _params())
+    folder = tmp_path / "full"
+    state = torch.load(folder / T.STATE, weights_only=True)
+    needed = T._tensor_bytes({"model": state["model"], "optimizer": state["optimizer"]})
+    assert str(err.value).startswith(f"{folder}: disk full: writing {T.STATE} needed {size(needed)}, ")
+    assert "rerun: it resumes where it stopped" in str(err.value) and "\n" not in str(err.value)
+    assert state["epoch"] == 2 and not list(folder.glob(".*tmp*")) and not (folder / T.LAST).exists()
+    monkeypatch.setattr(T.torch, "save", real)
+    capsys.readouterr()
+    resumed = _run(tmp_path, "full", _params())
+    assert "after epoch 2 of 4" in capsys.readouterr().out
+    for k, v in _weights(tmp_path / "whole").items():
+        assert torch.equal(v, _weights(folder)[k]), k
+    assert resumed.history["val_r1"].equals(whole.history["val_r1"])
 
 
 def test_more_epochs_continue_from_the_checkpoint(tmp_path):

@@ -11,6 +11,7 @@ from __future__ import annotations
 import os
 import shutil
 import struct
+import time
 import zipfile
 from dataclasses import dataclass
 from functools import lru_cache
@@ -19,10 +20,10 @@ from typing import Callable, Iterator
 
 import numpy as np
 import torch
-from tqdm.auto import tqdm
 
 from .io import atomic_write
 from .methods import NETVLAD_DIM, listed, pca_dimensions, pca_path
+from .progress import note, progress
 from .retrieval import l2_normalise
 
 POOLINGS = ("gem", "max", "avg")
@@ -211,7 +212,7 @@ def _blocks(n: int, d: int, block_bytes: int) -> list[tuple[int, int]]:
 def _gram(columns: Columns, n: int, blocks, dtype, desc: str = "PCA Gram matrix") -> torch.Tensor:
     """X X^T of the (N, D) matrix read a block of columns at a time (each block's product in float32)."""
     gram = torch.zeros((n, n), dtype=dtype)
-    for a, b in tqdm(blocks, desc=desc, leave=False, disable=len(blocks) == 1):
+    for a, b in progress(blocks, desc=desc, leave=False, disable=len(blocks) == 1):
         x = torch.from_numpy(np.ascontiguousarray(columns(a, b), dtype=np.float32))
         gram += (x @ x.T).to(dtype)
     return gram
@@ -267,7 +268,7 @@ def fit_pca(maps, dim: int, out: str | Path | None = None, transform=None, exact
     mean = np.empty(d, dtype=np.float32)
 
     def component_blocks() -> Iterator[np.ndarray]:
-        for a, b in tqdm(blocks, desc=f"PCA-{k} components", leave=False, disable=len(blocks) == 1):
+        for a, b in progress(blocks, desc=f"PCA-{k} components", leave=False, disable=len(blocks) == 1):
             rows, mean[a:b] = _component_block(columns, a, b, inv_norms, coefficients)
             yield rows
 
@@ -301,12 +302,15 @@ def fit_all(P, split, features_dir: str | Path, out: str | Path) -> "pd.DataFram
         fitted = {}  # dimensions asked for above the rank of the training maps are all capped to it: fit it once
         for dim, name, transform in fits:
             key, path = (min(dim, pca_rank(len(maps))), transform is None), pca_path(out, bp.name, name)
+            started = time.perf_counter()
             if key in fitted:
                 with atomic_write(path) as tmp:
                     shutil.copyfile(fitted[key][1], tmp)
             else:
                 fitted[key] = (fit_pca(maps, dim, out=path, transform=transform), path)
             pca = fitted[key][0]
+            note(f"baselines {bp.name}: {name} fitted, {pca.dim} components of {len(maps)} training maps "
+                 f"({time.perf_counter() - started:.0f} s)")
             rows.append({"backbone": bp.name, "fit": name, "asked": dim, "components": pca.dim, "training maps": len(maps),
                          "input dimension": pca.components.shape[1],
                          "variance of the first component": float(pca.explained_variance[0])})

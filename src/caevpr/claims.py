@@ -23,7 +23,7 @@ def _verdict(better: list[bool], significant: list[bool], everywhere: bool = Tru
     return "does not hold"
 
 
-def _largest_caes(scores: pd.DataFrame) -> pd.DataFrame:
+def largest_caes(scores: pd.DataFrame) -> pd.DataFrame:
     """Per pair and backbone the largest c1 CAE (the paper's encoder, as methods.headline), else the largest."""
     cae = scores[scores["method"].str.startswith("cae ")]
     backbone = cae["method"].str.split(" ").str[1]
@@ -41,7 +41,7 @@ def check(scores: pd.DataFrame, comparisons: pd.DataFrame, stand_in: str = "") -
     def add(claim, evidence, verdict):
         rows.append({"claim": claim, "evidence": evidence + (f" ({stand_in})" if stand_in else ""), "verdict": verdict})
 
-    big = _largest_caes(scores)
+    big = largest_caes(scores)
     # 1. the CAE beats its backbone's raw map in R@1 and AP on every pair
     vs_raw = comparisons[comparisons["B"].str.contains(" raw")]
     vs_raw = vs_raw[vs_raw["A"].isin(big["label"])]

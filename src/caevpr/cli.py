@@ -137,12 +137,13 @@ def parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     from .images import UnreadableImageError
+    from .io import DiskFull
     from .modelcard import ModelError
 
     args = parser().parse_args(argv)
     try:
         args.fn(args)
-    except (ModelError, UnreadableImageError, FileNotFoundError, ValueError, KeyError) as err:
+    except (ModelError, UnreadableImageError, FileNotFoundError, ValueError, KeyError, DiskFull) as err:
         print(f"caevpr {args.command}: {err}", file=sys.stderr)
         return 2
     return 0

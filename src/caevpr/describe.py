@@ -163,26 +163,28 @@ class Describer:
         starts = range(0, len(images), chunk)
         bar = progress(total=len(images), desc=f"describe ({self.method})", unit="img")
         out = []
-        for a in starts:
-            part = partial / f"chunk-{a // chunk:06d}.npy"
-            names = [str(p) for p in images[a:a + chunk]]
-            if part.is_file():
-                out.append(np.load(part))
-                bar.update(len(names))
-                continue
-            loader = DataLoader(features._Images(names, fmt, c.height, c.width), batch_size=batch_size,
-                                num_workers=workers)
-            rows = []
-            for _, rgb in loader:
-                maps = features.compute_maps(self.backbone, rgb, self.device, self.precision, c.compiled)  # float16, as stored
-                rows.append(self._fn(maps))
-                bar.update(len(rgb))
-            vectors = np.concatenate(rows).astype(np.float32)
-            with atomic_write(part) as tmp:
-                with open(tmp, "wb") as fh:
-                    np.save(fh, vectors)
-            out.append(vectors)
-        bar.close()
+        try:  # the bar closed first, so that an error's one line stands on its own
+            for a in starts:
+                part = partial / f"chunk-{a // chunk:06d}.npy"
+                names = [str(p) for p in images[a:a + chunk]]
+                if part.is_file():
+                    out.append(np.load(part))
+                    bar.update(len(names))
+                    continue
+                loader = DataLoader(features._Images(names, fmt, c.height, c.width), batch_size=batch_size,
+                                    num_workers=workers)
+                rows = []
+                for _, rgb in loader:
+                    maps = features.compute_maps(self.backbone, rgb, self.device, self.precision, c.compiled)  # float16, as stored
+                    rows.append(self._fn(maps))
+                    bar.update(len(rgb))
+                vectors = np.concatenate(rows).astype(np.float32)
+                with atomic_write(part, needed=vectors.nbytes) as tmp:
+                    with open(tmp, "wb") as fh:
+                        np.save(fh, vectors)
+                out.append(vectors)
+        finally:
+            bar.close()
         return np.concatenate(out)
 
 
@@ -212,7 +214,7 @@ def save(path: str | Path, d: DescriptorSet) -> None:
                     fd.create_group(name).create_dataset("global_descriptor", data=v)
         return
     if path.suffix == ".npy":
-        with atomic_write(path) as tmp:
+        with atomic_write(path, needed=d.vectors.nbytes) as tmp:
             with open(tmp, "wb") as fh:
                 np.save(fh, d.vectors)
     else:

@@ -7,6 +7,7 @@ same queries and database, and its results are written as data files that the re
 from __future__ import annotations
 
 import json
+import time
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable
@@ -20,6 +21,7 @@ from .data import EvalPair
 from .features import FeatureStore
 from .io import atomic_dir, atomic_write
 from .methods import Method, distinct, pca_path, slug
+from .progress import note
 
 
 @dataclass
@@ -118,10 +120,11 @@ def pair_descriptors(method: Method, ctx: Context, pair: EvalPair) -> tuple[retr
 
 
 def evaluate_method(method: Method, ctx: Context, pair: EvalPair, recall_at, keep: int, bins: int) -> MethodResult:
+    started = time.perf_counter()
     db, q = pair_descriptors(method, ctx, pair)
     nn = retrieval.top_k(q, db, max(max(recall_at), keep), chunk=ctx.chunk)
     hit = metrics.correct_matrix(nn, pair.positives)[:, :max(recall_at)]
-    return MethodResult(
+    result = MethodResult(
         first_correct=np.where(hit.any(axis=1), hit.argmax(axis=1) + 1, 0),
         intervals=query_intervals(nn, pair.positives, recall_at),
         method=method,
@@ -130,6 +133,10 @@ def evaluate_method(method: Method, ctx: Context, pair: EvalPair, recall_at, kee
         distances=retrieval.distance_histograms(q, db, pair.positives, bins=bins, chunk=ctx.chunk),
         neighbours=retrieval.Neighbours(nn.index[:, :keep], nn.similarity[:, :keep]),
     )
+    n = min(recall_at)
+    note(f"evaluate {pair.name}: {method.label}: R@{n} {result.recall[n]:.3f}, AP {result.pr.ap:.3f} "
+         f"({time.perf_counter() - started:.0f} s)")
+    return result
 
 
 def query_intervals(nn: retrieval.Neighbours, positives, recall_at) -> dict[str, stats.Interval]:

@@ -30,7 +30,7 @@ from .progress import progress
 
 from .backbones import Backbone
 from .images import read_image
-from .io import atomic_write
+from .io import atomic_write, space_for
 
 FORMAT_VERSION = 1  # part of every store's identity: bump it when a code change alters the stored maps
 MAPS, INDEX, DONE = "maps.npy", "index.json", "done.npy"
@@ -332,16 +332,16 @@ def extract(
         backbone.trunk.to(memory_format=torch.channels_last)
     offset = _data_offset(partial / MAPS)
     row_bytes = int(np.prod(shape)) * np.dtype(DTYPE).itemsize
-    bar = progress(total=n, initial=n - sum(len(b) for b in todo), desc=desc or path.name, unit="img")
+    left = sum(len(b) for b in todo)
+    bar = progress(total=n, initial=n - left, desc=desc or path.name, unit="img")
     with (partial / MAPS).open("r+b") as fh:
         for idx, rgb in loader:
             maps = compute_maps(backbone, rgb, dev, prec, compile)
-            fh.seek(offset + int(idx[0]) * row_bytes)
-            fh.write(maps.tobytes())  # plain writes: no resident memory map, memory bounded by the batch
-            fh.flush()
-            os.fsync(fh.fileno())
-            own[int(idx[0]) // batch_size] = True
-            _save_done(partial / mine, own)
+            with space_for(path.parent, left * row_bytes, f"the {len(images)}-image store {path.name}"):
+                _write_batch(fh, offset + int(idx[0]) * row_bytes, maps)
+                own[int(idx[0]) // batch_size] = True
+                _save_done(partial / mine, own)
+            left -= len(idx)
             bar.update(len(idx))
     bar.close()
     if part is not None:
@@ -355,6 +355,14 @@ def extract(
             f.unlink()
         os.replace(partial, path)
     return open_store(path, expect)
+
+
+def _write_batch(fh, at: int, maps: np.ndarray) -> None:
+    """One batch's maps at byte `at` of the partial maps file, on disk before the batch is marked done."""
+    fh.seek(at)
+    fh.write(maps.tobytes())  # plain writes: no resident memory map, memory bounded by the batch
+    fh.flush()
+    os.fsync(fh.fileno())
 
 
 @contextmanager

@@ -25,7 +25,7 @@ th{background:#f0f0f0}td.num{text-align:right;font-variant-numeric:tabular-nums}
 dl{display:grid;grid-template-columns:max-content auto;gap:3px 14px}dt{font-weight:600}dd{margin:0}
 .note{background:#fff6d6;border-left:4px solid #e0b000;padding:.5em 1em}
 .figs{display:flex;flex-wrap:wrap;gap:12px}.figs figure{margin:0;width:360px}.figs img{width:360px;border:1px solid #ddd}
-figcaption{font-size:12px;color:#444}"""
+figcaption{font-size:12px;color:#444}pre.summary{background:#f6f8fa;padding:.7em 1em;font-size:13px;overflow-x:auto}"""
 
 
 @dataclass(frozen=True)
@@ -135,8 +135,9 @@ def _table_section(root: Path, title: str, stem: str, df: pd.DataFrame) -> str:
 
 
 def write(path: str | Path, info: RunInfo, tables: dict[str, tuple[str, pd.DataFrame]],
-          reports_dir: str | Path = "reports", after_figures: dict[str, tuple[str, pd.DataFrame]] | None = None) -> None:
-    """Write the landing page: what ran, `tables` (title -> (file stem under reports/tables, table), e.g.
+          reports_dir: str | Path = "reports", after_figures: dict[str, tuple[str, pd.DataFrame]] | None = None,
+          summary: list[str] | None = None) -> None:
+    """Write the landing page: the run's `summary` lines (caevpr.summary, as the report stage printed them), what ran, `tables` (title -> (file stem under reports/tables, table), e.g.
     Table 3 and paper-vs-run; captions are read from the stem's .md), figure thumbnails linking to the full
     figures, `after_figures` tables, then links to every stage notebook, table file and metrics file."""
     root = Path(reports_dir)
@@ -148,6 +149,8 @@ def write(path: str | Path, info: RunInfo, tables: dict[str, tuple[str, pd.DataF
            "results; nothing is typed in.</p>"]
     if info.note:
         out.append(f"<p class='note'>{html.escape(info.note)}</p>")
+    if summary:
+        out.append("<h2>Summary</h2><pre class='summary'>" + html.escape("\n".join(summary)) + "</pre>")
     out.append("<h2>What ran</h2><dl>" + "".join(f"<dt>{html.escape(k)}</dt><dd>{html.escape(v)}</dd>"
                                                  for k, v in info.rows().items()) + "</dl>")
     out += [_table_section(root, title, stem, df) for title, (stem, df) in tables.items()]

@@ -14,8 +14,10 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import shutil
 import subprocess
 import sys
+import tempfile
 from pathlib import Path
 
 KERNEL = "caevpr"
@@ -59,6 +61,8 @@ def tidy(nb) -> None:
             cell.outputs = [o for o in cell.outputs if not (o.output_type == "stream" and not o.text.strip())]
 
 
+# errors raised in a stage notebook whose message names the fault and what to do (caevpr.io.DiskFull)
+STOPS = ("DiskFull",)
 # what a run's code is: a change to one of these is a change to what the pipeline computes
 CODE = ("src", "notebooks", "dvc.yaml", "params.yaml")
 
@@ -114,6 +118,17 @@ def provenance() -> dict:
             "packages": versions, "cpu": cpu, "torch threads": torch.get_num_threads(), "cuda device": gpu}
 
 
+def kernel_config(sockets: str):
+    """The kernel talks to papermill over Unix sockets in the private folder `sockets` (IPC), not local TCP
+    ports: nothing else on the machine can connect, and ipykernel has no reason to warn about unencrypted TCP."""
+    from traitlets.config import Config
+
+    c = Config()
+    c.KernelManager.transport = "ipc"
+    c.KernelManager.ip = os.path.join(sockets, "kernel")
+    return c
+
+
 def run(notebook: str | Path, out_dir: str | Path = "reports", parameters: dict | None = None, suffix: str = "") -> Path:
     import nbformat
     import papermill as pm
@@ -125,15 +140,18 @@ def run(notebook: str | Path, out_dir: str | Path = "reports", parameters: dict 
     target = out_dir / f"{notebook.stem}{suffix}.ipynb"
     tmp = out_dir / f".{target.name}.tmp.ipynb"
     failed = out_dir / f"{target.stem}.failed.ipynb"
+    sockets = tempfile.mkdtemp(prefix="caevpr-kernel-")
     try:
         pm.execute_notebook(
             str(notebook), str(tmp), parameters=parameters or {}, kernel_name=KERNEL,
-            cwd=os.getcwd(), progress_bar=False, log_output=True,
+            cwd=os.getcwd(), progress_bar=False, log_output=True, config=kernel_config(sockets),
         )
     except BaseException:
         if tmp.exists():
             os.replace(tmp, failed)
         raise
+    finally:
+        shutil.rmtree(sockets, ignore_errors=True)
     nb = nbformat.read(tmp, as_version=4)
     tidy(nb)
     nbformat.write(nb, tmp)
@@ -165,7 +183,16 @@ def main(argv=None) -> int:
     ap.add_argument("--suffix", default="", help="appended to the rendered notebook's name (per-config stages)")
     args = ap.parse_args(argv)
     params = {k: _value(v) for k, v in args.parameter}
-    print(f"running {args.notebook} -> {run(args.notebook, args.out_dir, params, args.suffix)}", file=sys.stderr)
+    from papermill.exceptions import PapermillExecutionError
+
+    try:
+        target = run(args.notebook, args.out_dir, params, args.suffix)
+    except PapermillExecutionError as err:
+        if err.ename in STOPS:  # a fault with a message that says it all: one line, not the cell's traceback
+            print(f"{args.notebook}: {err.evalue}", file=sys.stderr)
+            return 1
+        raise
+    print(f"running {args.notebook} -> {target}", file=sys.stderr)
     return 0
 
 

@@ -25,6 +25,7 @@ import pandas as pd
 import torch
 import torch.distributed as dist
 import torch.nn.functional as F
+from .progress import note
 from .progress import progress as progress_bar
 
 from . import metrics, retrieval
@@ -209,8 +210,20 @@ def shape_of(cfg: TrainConfig) -> dict:
     return {k: v for k, v in asdict(cfg).items() if k != "seed"}
 
 
+def _tensor_bytes(obj) -> int:
+    """Bytes of the tensors in a (nested) checkpoint: about what torch.save writes."""
+    if isinstance(obj, torch.Tensor):
+        return obj.numel() * obj.element_size()
+    if isinstance(obj, dict):
+        return sum(_tensor_bytes(v) for v in obj.values())
+    if isinstance(obj, (list, tuple)):
+        return sum(_tensor_bytes(v) for v in obj)
+    return 0
+
+
 def _save(obj, path: Path) -> None:
-    with atomic_write(path) as tmp:
+    """A checkpoint written whole or not at all (a full disk: DiskFull, the previous checkpoint kept)."""
+    with atomic_write(path, needed=_tensor_bytes(obj)) as tmp:
         torch.save(obj, tmp)
 
 
@@ -310,6 +323,7 @@ def train(
                 _save({"config": asdict(cfg), "epoch": epoch, "model": model.state_dict()}, folder / BEST)
             _save({"identity": identity, "epoch": epoch, "model": model.state_dict(), "optimizer": opt.state_dict(),
                    "history": history, "best": best}, state_file)
+            note(epoch_line(cfg.name, row, tp.epochs, [h["seconds"] for h in history[len(history) - (epoch - start):]]))
             if progress:
                 progress(row)
         ranks.barrier()
@@ -331,6 +345,15 @@ def train(
         "best_epoch": best["epoch"] if best else 0, "best_val_r1": best["val_r1"] if best else float("nan"),
     }  # no timing here: the metrics of two identical runs are byte-identical (seconds per epoch: the history)
     return Result(history=hist, folder=folder, summary=summary)
+
+
+def epoch_line(name: str, row: dict, epochs: int, seconds: list[float]) -> str:
+    """One finished epoch for the terminal: losses, validation Recall@1 when measured, seconds and the time
+    left at the mean pace of the epochs this run has trained (`seconds`)."""
+    left = (epochs - row["epoch"]) * float(np.mean(seconds)) if seconds else 0.0
+    r1 = "" if math.isnan(row["val_r1"]) else f", val R@1 {row['val_r1']:.3f}"
+    return (f"{name} epoch {row['epoch']}/{epochs}: train loss {row['train_loss']:.4f}, val loss {row['val_loss']:.4f}{r1}, "
+            f"{row['seconds']:.0f} s, ETA {left / 60:.0f} min")
 
 
 def load_model(path: str | Path, in_shape: tuple[int, int, int]) -> CAE:
