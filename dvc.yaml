@@ -145,12 +145,10 @@ stages:
           cache: false
       - reports/metrics/train_${item.backbone}_${item.d1}-${item.d2}-${item.d3}_${item.variant}_s${item.seed}.json:
           cache: false
-    plots: &train_plots           # dvc plots show: the curves figure, and validation loss per epoch
-      - reports/figures/train_${item.backbone}_${item.d1}-${item.d2}-${item.d3}_${item.variant}_s${item.seed}.png:
-          cache: false
       - reports/train/${item.backbone}_${item.d1}-${item.d2}-${item.d3}_${item.variant}_s${item.seed}.csv:
-          x: epoch
-          y: val_loss
+          cache: false            # per-epoch history (dvc plots show: every configuration in the report's chart)
+    plots: &train_plots           # dvc plots show: the curves figure
+      - reports/figures/train_${item.backbone}_${item.d1}-${item.d2}-${item.d3}_${item.variant}_s${item.seed}.png:
           cache: false
 
   train_extra:                    # the same, for each CAE of train.extra (e.g. more seeds of one configuration)
@@ -241,19 +239,17 @@ stages:
             cache: false
         - reports/provenance/05_evaluate_${item.database}__${item.query}.json:
             cache: false
+        - reports/plots/${item.database}__${item.query}/distances.csv:
+            cache: false
       metrics:
         - reports/metrics/eval_${item.database}__${item.query}.json:
             cache: false
-      plots:                      # one line per method file (dvc plots show)
-        - reports/plots/${item.database}__${item.query}/pr:
+      plots:                      # dvc plots show: one chart per pair, a line per method
+        - reports/plots/${item.database}__${item.query}/pr.csv:
             x: recall
             y: precision
-            template: simple      # no smoothing: a PR curve is drawn as measured
-            cache: false
-        - reports/plots/${item.database}__${item.query}/distances:
-            x: distance
-            y: share
-            template: simple
+            template: by_method   # .dvc/plots/by_method.json: colour by the method column, no smoothing
+            title: precision-recall of the top-1 decisions, ${item.database} vs ${item.query}
             cache: false
 
   report:
@@ -277,6 +273,7 @@ stages:
       - reports/eval
       - reports/plots
       - reports/metrics
+      - reports/train
       - reports/tables/table1_datasets.md
       - reports/tables/table1_datasets.csv
     params:
@@ -324,6 +321,13 @@ stages:
       - reports/figures/fig7_precision_recall.png:
           cache: false
       - reports/figures/fig7_precision_recall.pdf:
+          cache: false
+    plots:
+      - reports/tables/validation_curves.csv:   # dvc plots show: validation Recall@1 of every CAE configuration
+          x: epoch
+          y: val_r1
+          template: by_configuration
+          title: validation Recall@1 per epoch (0 = untrained) of every CAE configuration
           cache: false
 
 metrics:

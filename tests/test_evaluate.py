@@ -3,6 +3,7 @@ import json
 
 import matplotlib
 import numpy as np
+import pandas as pd
 import pytest
 import torch
 import yaml
@@ -88,8 +89,11 @@ def test_evaluation_and_report_from_saved_results(tmp_path):
     missing = [MT.Method("netvlad", "vgg16", 4096, missing="a checkpoint")]
     E.write_results(pair, results, missing, tmp_path / "eval" / pair.name, tmp_path / "plots" / pair.name,
                     tmp_path / "metrics.json")
-    assert (tmp_path / "plots" / pair.name / "pr" / "raw_synthetic.csv").is_file()
-    assert (tmp_path / "plots" / pair.name / "distances" / "gem_synthetic__false.csv").is_file()
+    pr = pd.read_csv(tmp_path / "plots" / pair.name / E.PR_FILE)  # one file, every method: one chart in dvc plots
+    assert list(dict.fromkeys(pr["method"])) == [r.method.label for r in results]
+    assert (pr.loc[pr["name"] == "raw synthetic", "precision"].to_numpy() == pytest.approx(raw.pr.precision, abs=1e-5))
+    dist = pd.read_csv(tmp_path / "plots" / pair.name / E.DISTANCES_FILE)
+    assert dist.loc[dist["name"] == "gem synthetic", "false"].sum() == results[1].distances.false_counts.sum()
     flat = json.loads((tmp_path / "metrics.json").read_text())
     assert flat["raw synthetic"]["R@1"] == pytest.approx(round(raw.recall[1], 4))
     for r in results:  # every R@N and AP with its 95% interval over queries, the same AP as the PR curve's
@@ -114,7 +118,7 @@ def test_evaluation_and_report_from_saved_results(tmp_path):
     matplotlib.use("Agg", force=True)  # tests only: notebooks keep their inline backend
     fig5 = RP.figure5(loaded, "t")
     bars = [c for c in fig5.axes[0].containers if type(c).__name__ == "ErrorbarContainer"]
-    assert len(bars) == 1  # the CAE's AP with its 95% interval
+    assert len(bars) == 2  # the CAE's and the PCA-whitening's AP over their dimensions, with 95% intervals
     for fig in (fig5, RP.figure6(loaded, [m.name for m in methods], "t"),
                 RP.figure7(loaded, [m.name for m in methods], "t")):
         assert fig.axes

@@ -1,5 +1,6 @@
 """`dvc repro` end to end on a tiny demo town, in a temporary copy of the repository."""
 import json
+import os
 import re
 import sys
 from pathlib import Path
@@ -46,7 +47,7 @@ def test_repro_runs_every_stage_then_is_a_no_op(repo, log):
               f"reports/03_train_{CONFIG}.html", f"reports/figures/train_{CONFIG}.png", f"reports/train/{CONFIG}.csv",
               f"data/models/{CONFIG}/last.pt", f"data/models/{CONFIG}/best.pt",
               "data/baselines/efficientnet_lite0/pca-256.npz", "reports/eval/night__snow/metrics.json",
-              "reports/plots/night__snow/pr/raw_efficientnet_lite0.csv", "reports/metrics/eval_night__snow.json", "reports/06_report.html",
+              "reports/plots/night__snow/pr.csv", "reports/tables/validation_curves.csv", "reports/metrics/eval_night__snow.json", "reports/06_report.html",
               "reports/tables/table2_ablation.md", "reports/tables/table3_results.md",
               "reports/figures/fig1_examples.jpg", "reports/index.html",
               *[f"reports/figures/{f}.{ext}" for f in ("fig5_ap_vs_dimension", "fig6_distance_distributions",
@@ -125,6 +126,26 @@ def test_dvc_plots_show_needs_no_cdn_with_the_projects_template(repo, tmp_path):
     default = tmp_path / "default"
     dvc(repo, "plots", "show", "-o", str(default))
     assert "cdn.jsdelivr.net/npm/vega" in (default / "index.html").read_text()  # what the template replaces
+
+
+def test_dvc_plots_show_draws_one_chart_per_pair_and_one_of_every_validation_curve(repo, log):
+    """Every method's PR curve in one chart per pair (.dvc/plots/by_method.json colours by method), and the
+    validation Recall@1 of every CAE configuration in one chart; besides them only the figures (images)."""
+    import subprocess
+
+    env = dict(os.environ, PATH=f"{Path(sys.executable).parent}{os.pathsep}{os.environ['PATH']}")
+    out = subprocess.run([sys.executable, "-m", "dvc", "plots", "show", "--json"], cwd=repo, env=env,
+                         capture_output=True, text=True, check=True)
+    shown = json.loads(out.stdout)["data"]
+    charts = [k for k in shown if not k.endswith((".png", ".jpg"))]
+    pairs = [f"{p['database']}__{p['query']}" for p in yaml.safe_load((repo / "params.yaml").read_text())["split"]["pairs"]]
+    assert sorted(charts) == sorted([f"reports/plots/{p}/pr.csv" for p in pairs] + ["reports/tables/validation_curves.csv"])
+    methods = json.loads((repo / "reports/eval/night__snow/metrics.json").read_text())["methods"]
+    spec = shown["reports/plots/night__snow/pr.csv"][0]["content"]
+    assert spec["encoding"]["color"]["field"] == "method"
+    assert {d["method"] for d in spec["data"]["values"]} == {m["label"] for m in methods.values()}
+    curves = shown["reports/tables/validation_curves.csv"][0]["content"]["data"]["values"]
+    assert {d["configuration"] for d in curves} == {CONFIG} and {float(d["epoch"]) for d in curves} == {0, 1, 2}
 
 
 def test_caevpr_describe_gives_the_evaluations_descriptors_and_match_its_recall(repo, tmp_path):

@@ -151,13 +151,16 @@ def query_intervals(nn: retrieval.Neighbours, positives, recall_at) -> dict[str,
     return out
 
 
+PR_FILE, DISTANCES_FILE = "pr.csv", "distances.csv"  # under reports/plots/<pair>/
+
+
 def write_results(pair: EvalPair, results: list[MethodResult], unavailable: list[Method], folder: str | Path,
                   plots_folder: str | Path, metrics_file: str | Path, weights: dict[str, str] | None = None) -> None:
     """Per pair: `folder`/metrics.json (every number, and `weights`: each backbone's weights identity),
     retrievals.csv (top-k per query) and first_correct.csv
-    (the rank of each query's first correct match); `plots_folder`/
-    pr/<method>.csv and distances/<method>__{true,false}.csv (DVC plots: one line per file); and the flat
-    DVC metrics file."""
+    (the rank of each query's first correct match); `plots_folder`/pr.csv (every method's precision-recall
+    curve: `dvc plots show` draws them in one chart per pair) and distances.csv (true and false match counts
+    per L2-distance bin); and the flat DVC metrics file."""
     folder, plots_folder = Path(folder), Path(plots_folder)
     summary = {
         "pair": pair.name, "label": pair.meta.get("label", pair.name), "region": pair.region,
@@ -170,14 +173,15 @@ def write_results(pair: EvalPair, results: list[MethodResult], unavailable: list
     }
     flat = {r.method.name: {k: round(v, 4) for k, v in r.summary().items() if k.startswith(("AP", "R@")) and "queries" not in k}
             for r in results}
-    tables = {}
-    for r in results:
-        tables[plots_folder / "pr" / f"{slug(r.method.name)}.csv"] = pd.DataFrame(
-            {"recall": r.pr.recall, "precision": r.pr.precision, "recall_of_queries": r.pr.recall_of_queries})
-        centres = (r.distances.edges[:-1] + r.distances.edges[1:]) / 2
-        for kind, counts in (("true", r.distances.true_counts), ("false", r.distances.false_counts)):
-            tables[plots_folder / "distances" / f"{slug(r.method.name)}__{kind}.csv"] = pd.DataFrame(
-                {"distance": centres, "share": counts / max(counts.sum(), 1), "count": counts})
+    tables = {
+        plots_folder / PR_FILE: pd.concat([pd.DataFrame({
+            "method": r.method.label, "name": r.method.name, "order": np.arange(len(r.pr.recall)), "recall": r.pr.recall,
+            "precision": r.pr.precision, "recall_of_queries": r.pr.recall_of_queries}) for r in results]) if results else pd.DataFrame(),
+        plots_folder / DISTANCES_FILE: pd.concat([pd.DataFrame({
+            "method": r.method.label, "name": r.method.name,
+            "distance": (r.distances.edges[:-1] + r.distances.edges[1:]) / 2,
+            "true": r.distances.true_counts, "false": r.distances.false_counts}) for r in results]) if results else pd.DataFrame(),
+    }
     tables[folder / "first_correct.csv"] = pd.DataFrame({  # what a mean over seeds needs to resample queries
         "method": np.repeat([r.method.name for r in results], pair.n_queries),
         "query": np.tile(np.arange(pair.n_queries), len(results)),

@@ -41,12 +41,30 @@ def setup() -> Path:
     from tqdm import TqdmWarning
 
     warnings.filterwarnings("ignore", category=TqdmWarning)
+    _quiet_shutdown_interrupt()
     root = repository_root()
     if root is None:
         raise FileNotFoundError(f"no dvc.yaml in {Path.cwd()} or above it: open the notebook inside a caevpr "
                                 "repository (notebooks/ or its root)")
     os.chdir(root)
     return root
+
+
+def _is_shutdown_interrupt(record) -> bool:
+    return record.getMessage().startswith("KeyboardInterrupt caught in kernel")
+
+
+def _quiet_shutdown_interrupt() -> None:
+    """jupyter_client interrupts (SIGINT) a kernel just before shutting it down at the end of every notebook;
+    when that lands while the kernel is handling a message, ipykernel logs "KeyboardInterrupt caught in
+    kernel." at ERROR on the terminal, about nothing. Drop exactly that record (a cell interrupted while
+    running still fails its notebook: papermill raises it)."""
+    try:
+        from ipykernel.kernelapp import IPKernelApp
+    except ImportError:
+        return
+    if IPKernelApp.initialized():
+        IPKernelApp.instance().log.addFilter(lambda record: not _is_shutdown_interrupt(record))
 
 
 def tidy(nb) -> None:

@@ -15,6 +15,34 @@ from .io import atomic_write
 
 JPEG_QUALITY = 85
 REGION_COLOURS = {"train": "tab:red", "val": "tab:blue", "test": "tab:green", "buffer": "0.75"}
+# one colour per method family in every figure (the CAE's c2 variants their own); members of a family (PCA at
+# several dimensions, CAEs of several sizes) get shades of it, and backbones their own line style
+FAMILY_COLOURS = {"raw": "black", "gem": "tab:brown", "max": "tab:gray", "avg": "tab:olive", "pca": "tab:blue",
+                  "pca_whiten": "tab:orange", "rp": "tab:purple", "netvlad": "tab:cyan", "cae": "tab:red",
+                  "cae c2": "tab:pink"}
+LINE_STYLES = ("-", "--", ":", "-.")
+
+
+def family(kind: str, shape: str = "") -> str:
+    """The colour family of a method: its kind, and for a CAE whether it is a c2 variant."""
+    return "cae c2" if kind == "cae" and "_c2" in shape else kind
+
+
+def family_colour(kind: str, shape: str = "", shade: int = 0, shades: int = 1):
+    """The family's colour; `shade` of `shades` members: from the full colour towards white (at most 55%)."""
+    import matplotlib.colors as mcolors
+
+    base = np.array(mcolors.to_rgb(FAMILY_COLOURS.get(family(kind, shape), "0.5")))
+    t = 0.55 * shade / max(shades - 1, 1) if shades > 1 else 0.0
+    return tuple(base + (1 - base) * t)
+
+
+def legend_below(fig: plt.Figure, handles, labels, ncol: int = 3, fontsize: int = 7):
+    """One legend for the whole figure below its axes (whatever its length: figures are saved with
+    bbox_inches="tight"), so that it never covers a curve."""
+    fig.tight_layout()
+    return fig.legend(handles, labels, loc="upper center", ncol=ncol, fontsize=fontsize, bbox_to_anchor=(0.5, 0.0),
+                      frameon=False)
 
 
 def route_map(split, title: str = "") -> plt.Figure:
@@ -129,7 +157,6 @@ def training_curves(history: pd.DataFrame, title: str, raw_r1: float | None = No
     ax_loss.set_xlabel("epoch")
     ax_loss.set_ylabel("MSE to the layer-normalised map")
     ax_loss.set_yscale("log")
-    ax_loss.legend(fontsize=8)
     rec = history.dropna(subset=["val_r1"])
     ax_rec.plot(rec["epoch"], rec["val_r1"], marker="o", label="CAE Recall@1")
     ax_rec.plot(rec["epoch"], rec["val_r5"], marker="o", label="CAE Recall@5")
@@ -138,7 +165,8 @@ def training_curves(history: pd.DataFrame, title: str, raw_r1: float | None = No
     ax_rec.set_xlabel("epoch (0 = untrained)")
     ax_rec.set_ylabel("validation recall")
     ax_rec.set_ylim(0, 1)
-    ax_rec.legend(fontsize=8)
     fig.suptitle(title, fontsize=10)
+    for ax in (ax_loss, ax_rec):  # each legend under its own axes
+        ax.legend(fontsize=8, loc="upper center", bbox_to_anchor=(0.5, -0.2), ncol=2, frameon=False)
     fig.tight_layout()
     return fig

@@ -15,7 +15,9 @@ import matplotlib.pyplot as plt
 import numpy as np
 import pandas as pd
 
+from .io import atomic_write
 from .methods import slug
+from .plots import LINE_STYLES, family, family_colour, legend_below
 from .images import read_image
 
 
@@ -43,13 +45,18 @@ def load(eval_dir: str | Path, plots_dir: str | Path, pair_names: list[str]) -> 
         if not (folder / "metrics.json").is_file():
             raise FileNotFoundError(f"{folder}: no evaluation results; run dvc repro (the evaluate stage of pair {name})")
         summary = json.loads((folder / "metrics.json").read_text())
-        pr, dist = [], []
-        for method in summary["methods"]:
-            pr.append(pd.read_csv(plots / "pr" / f"{slug(method)}.csv").assign(method=method))
-            t, f = (pd.read_csv(plots / "distances" / f"{slug(method)}__{k}.csv") for k in ("true", "false"))
-            dist.append(pd.DataFrame({"method": method, "distance": t["distance"], "true": t["count"], "false": f["count"]}))
+        if (plots / "pr.csv").is_file():
+            pr = pd.read_csv(plots / "pr.csv").drop(columns=["method", "order"]).rename(columns={"name": "method"})
+            dist = pd.read_csv(plots / "distances.csv").drop(columns="method").rename(columns={"name": "method"})
+        else:  # results saved before 2026-12-18: one file per method (and kind of match)
+            pr, dist = [], []
+            for method in summary["methods"]:
+                pr.append(pd.read_csv(plots / "pr" / f"{slug(method)}.csv").assign(method=method))
+                t, f = (pd.read_csv(plots / "distances" / f"{slug(method)}__{k}.csv") for k in ("true", "false"))
+                dist.append(pd.DataFrame({"method": method, "distance": t["distance"], "true": t["count"], "false": f["count"]}))
+            pr, dist = pd.concat(pr), pd.concat(dist)
         ranks = folder / "first_correct.csv"
-        out[name] = PairResults(name=name, summary=summary, pr=pd.concat(pr), distances=pd.concat(dist),
+        out[name] = PairResults(name=name, summary=summary, pr=pr, distances=dist,
                                 retrievals=pd.read_csv(folder / "retrievals.csv"),
                                 first_correct=pd.read_csv(ranks) if ranks.is_file() else None)
     return out
@@ -170,42 +177,56 @@ def table2(results: dict[str, PairResults], pair: str) -> pd.DataFrame:
     return pd.DataFrame(rows).sort_values(["backbone", "variant", "d1", "d2", "d3"]).reset_index(drop=True)
 
 
+SWEPT = ("cae", "pca", "pca_whiten", "rp")  # families drawn as a line over their own dimensions in Figure 5
+
+
+def _styles(s: pd.DataFrame) -> dict[str, str]:
+    """A line style per backbone (the colour is the family's)."""
+    return {b: LINE_STYLES[i % len(LINE_STYLES)] for i, b in enumerate(dict.fromkeys(s["backbone"]))}
+
+
 def figure5(results: dict[str, PairResults], title: str) -> plt.Figure:
-    """AP against descriptor dimension: one line per backbone's CAE sweep with 95% intervals over queries as
-    error bars (when saved) and, for several seeds, their mean with the range over seeds shaded; baselines as
-    flat lines."""
+    """AP against descriptor dimension, as the paper's Figure 5: one line per family and backbone over its
+    own dimensions (each CAE variant's sweep, PCA, PCA-whitening, random projection), with 95% intervals over
+    queries as error bars (when saved) and, for several seeds, the CAE's range over seeds shaded; the methods
+    of one size (the raw map, the poolings, NetVLAD) as horizontal reference lines. Colours: plots.FAMILY_COLOURS."""
     s = over_seeds(results)
-    flat = list(dict.fromkeys(s.loc[s["kind"] != "cae", "method"]))
-    colour = {m: plt.cm.tab20(i % 20) for i, m in enumerate(flat)}  # the same baseline: the same colour everywhere
+    style = _styles(s)
     fig, axes = plt.subplots(1, len(results), figsize=(4.2 * len(results), 3.6), squeeze=False, sharey=True)
     for ax, (name, r) in zip(axes[0], results.items()):
-        here = s[s["pair"] == name]
-        cae = here[here["kind"] == "cae"].copy()
-        cae["variant"] = cae["shape"].str.split("_", n=1).str[1]
-        for (b, v), g in cae.groupby(["backbone", "variant"]):
+        here = s[s["pair"] == name].copy()
+        here["variant"] = np.where(here["kind"] == "cae", here["shape"].str.split("_", n=1).str[-1], "")
+        for (kind, b, v), g in here[here["kind"].isin(SWEPT)].groupby(["kind", "backbone", "variant"], sort=False):
             g = g.sort_values("dim")
             seeds = int(g["seeds"].max())
-            label = f"{g['label'].iloc[0].split(' ')[0]} {v} ({b})" + (f", mean of {seeds} seeds" if seeds > 1 else "")
+            if kind == "cae":
+                label = f"{g['label'].iloc[0].split(' ')[0]} {v} ({b})" + (f", mean of {seeds} seeds" if seeds > 1 else "")
+            else:
+                label = g["label"].iloc[0].rsplit(" (", 1)[0]  # "<backbone> PCA-whitened"
+            colour = family_colour(kind, "_" + v)
+            kw = dict(marker="o", ms=4, c=colour, ls=style[b], label=label)
             if "AP low" in g and g["AP low"].notna().all():
                 err = np.vstack([g["AP"] - g["AP low"], g["AP high"] - g["AP"]]).clip(min=0)
-                line = ax.errorbar(g["dim"], g["AP"], yerr=err, marker="o", capsize=3, label=label).lines[0]
+                ax.errorbar(g["dim"], g["AP"], yerr=err, capsize=3, **kw)
             else:
-                line, = ax.plot(g["dim"], g["AP"], marker="o", label=label)
-            if seeds > 1 and "AP min" in g:
-                ax.fill_between(g["dim"], g["AP min"], g["AP max"], color=line.get_color(), alpha=0.2, lw=0,
+                ax.plot(g["dim"], g["AP"], **kw)
+            if kind == "cae" and seeds > 1 and "AP min" in g:
+                ax.fill_between(g["dim"], g["AP min"], g["AP max"], color=colour, alpha=0.2, lw=0,
                                 label=f"{label}: range over seeds")
-        for _, row in here[here["kind"] != "cae"].iterrows():
-            ax.axhline(row["AP"], ls="--", lw=0.9, c=colour[row["method"]], label=row["label"])
+        for _, row in here[~here["kind"].isin(SWEPT)].iterrows():
+            ax.axhline(row["AP"], ls=style[row["backbone"]], lw=1.0, c=family_colour(row["kind"]), alpha=0.8,
+                       label=f"{row['label']} (one size)")
         ax.set_xscale("log", base=2)
         ax.set_xlabel("descriptor dimension")
         ax.set_title(r.label, fontsize=9)
         ax.set_ylim(0, 1.02)
     axes[0, 0].set_ylabel("AP")
-    handles, labels = axes[0, 0].get_legend_handles_labels()
+    handles, labels = {}, {}
+    for ax in axes[0]:  # every entry once, from whichever pair has it
+        for h, lab in zip(*ax.get_legend_handles_labels()):
+            handles.setdefault(lab, h)
     fig.suptitle(title, fontsize=10)
-    fig.tight_layout()
-    # below the axes whatever its length (saved with bbox_inches="tight"), not over the x labels
-    fig.legend(handles, labels, loc="upper center", ncol=max(3, len(results)), fontsize=7, bbox_to_anchor=(0.5, 0.0))
+    legend_below(fig, list(handles.values()), list(handles), ncol=max(2, min(4, len(results))))
     return fig
 
 
@@ -232,33 +253,42 @@ def figure6(results: dict[str, PairResults], methods: list[str], title: str) -> 
             ax.set_yticks([])
     for ax in axes[-1]:
         ax.set_xlabel("L2 distance")
-    axes[0, 0].legend(fontsize=7)
     fig.suptitle(title, fontsize=10)
-    fig.tight_layout()
+    legend_below(fig, *axes[0, 0].get_legend_handles_labels(), ncol=2)
     return fig
 
 
 def figure7(results: dict[str, PairResults], methods: list[str], title: str) -> plt.Figure:
-    """Precision-recall curves of the top-1 decisions (recall over correct decisions), with the recall at
-    100% precision marked on each curve."""
-    fig, axes = plt.subplots(1, len(results), figsize=(4.2 * len(results), 3.8), squeeze=False, sharey=True)
+    """Precision-recall curves of the top-1 decisions (recall over correct decisions), the recall at 100%
+    precision starred on each curve. Colours: the method's family, in shades for several members; each pair's
+    legend (with the method's AP and R@100%P there) under its own axes."""
+    fig, axes = plt.subplots(1, len(results), figsize=(4.6 * len(results), 4.0), squeeze=False, sharey=True)
+    first = next(iter(results.values())).summary["methods"]
+    info = {m: first[m] for m in methods if m in first}
+    members = {}
+    for m, x in info.items():
+        members.setdefault(family(x["kind"], x["group"]), []).append(m)
+    colour = {m: family_colour(x["kind"], x["group"], members[family(x["kind"], x["group"])].index(m),
+                               len(members[family(x["kind"], x["group"])])) for m, x in info.items()}
     for ax, (name, r) in zip(axes[0], results.items()):
-        for k, method in enumerate(methods):
+        for method in methods:
             d = r.pr[r.pr["method"] == method]
             m = r.summary["methods"].get(method)
             if d.empty or m is None:
                 continue
-            ax.plot(d["recall"], d["precision"], c=f"C{k}",
+            c = colour.get(method, family_colour(m["kind"], m["group"]))
+            ax.plot(d["recall"], d["precision"], c=c, lw=1.3,
                     label=f"{m['label']}: AP {m['AP']:.3f}, R@100%P {m['R@100%P']:.3f}")
-            ax.plot([m["R@100%P"]], [1.0], marker="*", ms=9, c=f"C{k}")
+            ax.plot([m["R@100%P"]], [1.0], marker="*", ms=9, c=c, ls="none")
         ax.set_xlabel("recall (of correct top-1 decisions)")
         ax.set_title(f"{r.label} (star: recall at 100% precision)", fontsize=8)
         ax.set_xlim(0, 1.02)
         ax.set_ylim(0, 1.05)
-        ax.legend(fontsize=6, loc="lower left")
     axes[0, 0].set_ylabel("precision")
     fig.suptitle(title, fontsize=10)
     fig.tight_layout()
+    for ax in axes[0]:
+        ax.legend(fontsize=6, loc="upper center", bbox_to_anchor=(0.5, -0.16), ncol=1, frameon=False)
     return fig
 
 
@@ -297,6 +327,17 @@ PAPER_METHODS = {
     "OursA (4096d)": ("cae", ("alexnet_matconvnet", "alexnet_caffenet", "alexnet"), "CAE 128-128-128 c1 on MatConvNet AlexNet"),
     "OursV (4096d)": ("cae", ("vgg16",), "CAE 128-128-128 c1 on the NetVLAD VGG16"),
 }
+
+
+def validation_curves(train_dir: str | Path, configs, out: str | Path) -> pd.DataFrame:
+    """Validation Recall@1/5 and loss at every evaluated epoch of every CAE configuration (epoch 0: untrained),
+    from the training histories, written to `out` (CSV) for `dvc plots show`'s one chart of all of them."""
+    cols = ["configuration", "epoch", "val_r1", "val_r5", "val_loss"]
+    parts = [pd.read_csv(Path(train_dir) / f"{c}.csv").dropna(subset=["val_r1"]).assign(configuration=c)[cols] for c in configs]
+    curves = pd.concat(parts) if parts else pd.DataFrame(columns=cols)
+    with atomic_write(out) as tmp:
+        curves.to_csv(tmp, index=False, float_format="%.6g")
+    return curves
 
 
 def weights_identities(results: dict[str, PairResults]) -> dict[str, str]:

@@ -1,0 +1,94 @@
+"""The report's figures, drawn from the committed default run's saved results: Figure 5's lines per family,
+one colour per family across figures, and no legend over any axes (matplotlib's bounding boxes)."""
+from __future__ import annotations
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.colors as mcolors  # noqa: E402
+import numpy as np  # noqa: E402
+import pandas as pd  # noqa: E402
+import pytest  # noqa: E402
+
+from caevpr import plots, report  # noqa: E402
+from conftest import ROOT  # noqa: E402
+
+PAIRS = ["night__autumn", "night__snow", "sun_cloud__autumn", "sun_cloud__snow"]
+
+
+@pytest.fixture(scope="module")
+def results():
+    return report.load(ROOT / "reports/eval", ROOT / "reports/plots", PAIRS)
+
+
+def _lines(ax):
+    """The labelled lines of an axes: plain lines, and the data line of each error-bar plot."""
+    from matplotlib.container import ErrorbarContainer
+
+    bars = [c for c in ax.containers if isinstance(c, ErrorbarContainer)]
+    for c in bars:
+        c.lines[0].set_label(c.get_label())
+    return [line for line in ax.get_lines() if not line.get_label().startswith("_")]
+
+
+def _same(c1, c2) -> bool:
+    return np.allclose(mcolors.to_rgb(c1), mcolors.to_rgb(c2))
+
+
+def test_figure5_draws_each_family_over_its_own_dimensions_and_single_sizes_as_reference_lines(results):
+    fig = report.figure5(results, "test")
+    scores = report.over_seeds(results)
+    for ax, pair in zip(fig.axes, PAIRS):
+        here = scores[scores["pair"] == pair]
+        lines = {line.get_label(): line for line in _lines(ax)}
+        for kind in ("pca", "pca_whiten", "rp", "cae"):
+            family = here[here["kind"] == kind]
+            if family.empty:
+                continue
+            line = next(v for k, v in lines.items() if (k.startswith("OursE c1") if kind == "cae"
+                                                        else k == family["label"].iloc[0].rsplit(" (", 1)[0]))
+            assert list(line.get_xdata()) == sorted(family["dim"]), (pair, kind)
+            assert np.allclose(line.get_ydata(), family.sort_values("dim")["AP"])
+            assert _same(line.get_color(), plots.family_colour(kind))
+        for _, row in here[here["kind"].isin(["raw", "gem", "max", "avg"])].iterrows():
+            line = lines[f"{row['label']} (one size)"]
+            assert np.allclose(line.get_ydata(), row["AP"]) and _same(line.get_color(), plots.family_colour(row["kind"]))
+    assert len({plots.FAMILY_COLOURS[k] for k in ("raw", "gem", "max", "avg", "pca", "pca_whiten", "rp", "cae")}) == 8
+
+
+def test_figure7_colours_each_method_by_its_family(results):
+    first = results[PAIRS[0]].summary["methods"]
+    methods = [m for m, x in first.items() if x["kind"] in ("raw", "cae", "gem", "pca_whiten")]
+    fig = report.figure7(results, methods, "test")
+    for line in _lines(fig.axes[0]):
+        if line.get_linestyle() == "None":
+            continue  # the stars
+        m = next(x for x in first.values() if line.get_label().startswith(x["label"] + ":"))
+        base = np.array(mcolors.to_rgb(plots.FAMILY_COLOURS[plots.family(m["kind"], m["group"])]))
+        got = np.array(mcolors.to_rgb(line.get_color()))
+        t = (got - base) / np.where(1 - base > 1e-9, 1 - base, 1)  # a shade: the base moved towards white
+        assert np.allclose(t[1 - base > 1e-9], t[1 - base > 1e-9][0], atol=1e-6) and 0 <= t.max() <= 0.56, m["label"]
+
+
+def _figures(results):
+    first = results[PAIRS[0]].summary["methods"]
+    methods = list(first)
+    history = pd.read_csv(ROOT / "reports/train/efficientnet_lite0_128-128-128_c1_s43.csv")
+    return {
+        "figure 5": report.figure5(results, "test"),
+        "figure 6": report.figure6(results, [methods[0], methods[-1]], "test"),
+        "figure 7": report.figure7(results, methods, "test"),  # every method: a dozen curves
+        "training curves": plots.training_curves(history, "test", raw_r1=0.5),
+    }
+
+
+def test_no_legend_covers_any_axes(results):
+    for name, fig in _figures(results).items():
+        fig.canvas.draw()
+        renderer = fig.canvas.get_renderer()
+        legends = [*fig.legends, *(ax.get_legend() for ax in fig.axes if ax.get_legend())]
+        assert legends, name
+        for legend in legends:
+            box = legend.get_window_extent(renderer)
+            for ax in fig.axes:
+                assert not box.overlaps(ax.get_window_extent(renderer)), (name, ax.get_title())
