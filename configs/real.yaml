@@ -72,7 +72,8 @@ train:
   d2: [128]
   d3: [128, 32]              # 128 x 4 x 8 = 4096-d (Table 3) and 32 x 4 x 8 = 1024-d (Figure 5)
   variants: [c1]
-  epochs: 50                 # the paper's; the validation curves of the full run say whether fewer would do
+  epochs: 20                 # the paper: 50. The full run's first CAE: validation R@1 0.382 untrained, 0.534 at epoch 5,
+                             # 0.555 at 10 (docs/results.md); 20 keeps five CAEs within about 6 h on 2 cores
   batch_size: 32
   lr: 0.001
   seeds: [43]
