@@ -85,9 +85,10 @@ def test_the_run_ends_with_a_summary_that_also_heads_the_landing_page(repo, log)
     summary = summary[:next(i for i, line in enumerate(summary) if line.startswith("All tables")) + 1]
     saved = json.loads((repo / "reports/eval/night__snow/metrics.json").read_text())["methods"]
     cae, raw = saved["cae efficientnet_lite0 8-8-4_c1_s43"], saved["raw efficientnet_lite0"]
-    line = next(x for x in summary if x.strip().startswith("dbNight vs. qSnow:"))
-    for m in (cae, raw):
-        assert f"{m['label']} R@1 {m['R@1']:.3f} [{m['R@1 low']:.3f}, {m['R@1 high']:.3f}]" in line
+    start = summary.index("  dbNight vs. qSnow:")
+    block = summary[start + 1:start + 4]  # the CAE, the raw map and the PCA rival, one line each
+    for m, line in zip((cae, raw), block):
+        assert line.split() == [*m["label"].split(), "R@1", f"{m['R@1']:.3f}", f"[{m['R@1 low']:.3f},", f"{m['R@1 high']:.3f}]"]
     claims = pd.read_csv(repo / "reports/tables/claims.csv")
     for verdict, claim in zip(claims["verdict"], claims["claim"]):
         assert any(x.split() == [*verdict.split(), *claim.split()] for x in summary), claim

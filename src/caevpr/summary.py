@@ -20,9 +20,9 @@ class Score:
     low: float
     high: float
 
-    def __str__(self) -> str:
+    def value(self) -> str:
         interval = "" if pd.isna(self.low) else f" [{self.low:.3f}, {self.high:.3f}]"
-        return f"{self.label} R@1 {self.r1:.3f}{interval}"
+        return f"R@1 {self.r1:.3f}{interval}"
 
 
 @dataclass(frozen=True)
@@ -34,8 +34,11 @@ class PairLine:
     raw: Score | None
     pca: Score | None
 
-    def __str__(self) -> str:
-        return f"{self.dataset}: " + "; ".join(str(s) for s in (self.cae, self.raw, self.pca) if s is not None)
+    def lines(self) -> list[str]:
+        """The pair's name, then a line per method: label and R@1 with its interval, aligned."""
+        scores = [s for s in (self.cae, self.raw, self.pca) if s is not None]
+        width = max(len(s.label) for s in scores)
+        return [f"{self.dataset}:"] + [f"    {s.label:<{width}}  {s.value()}" for s in scores]
 
 
 @dataclass(frozen=True)
@@ -46,7 +49,7 @@ class Summary:
 
     def lines(self) -> list[str]:
         out = ["Summary (R@1 on the test queries, 95% intervals):"]
-        out += [f"  {p}" for p in self.pairs] or ["  no CAE was evaluated"]
+        out += [f"  {line}" for p in self.pairs for line in p.lines()] or ["  no CAE was evaluated"]
         counts = pd.Series([v for v, _ in self.verdicts]).value_counts()
         out.append("The paper's claims: " + ", ".join(f"{v} {n}" for v, n in counts.items()))
         width = max((len(v) for v, _ in self.verdicts), default=0)
