@@ -43,6 +43,8 @@ class PairLine:
 
 @dataclass(frozen=True)
 class Summary:
+    """What the run found, as the report stage prints it and the landing page shows it first."""
+
     pairs: list[PairLine]
     verdicts: list[tuple[str, str]]  # (verdict, claim)
     landing: str
@@ -59,8 +61,9 @@ class Summary:
 
 
 def _score(row: pd.Series) -> Score:
-    return Score(str(row["label"]), float(row["R@1"]), float(row.get("R@1 low", float("nan"))),
-                 float(row.get("R@1 high", float("nan"))))
+    seeds = int(row.get("seeds", 1) or 1)
+    return Score(str(row["label"]) + (f", mean of {seeds} seeds" if seeds > 1 else ""), float(row["R@1"]),
+                 float(row.get("R@1 low", float("nan"))), float(row.get("R@1 high", float("nan"))))
 
 
 def of_run(scores: pd.DataFrame, comparisons: pd.DataFrame, verdicts: pd.DataFrame,
