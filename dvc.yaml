@@ -6,6 +6,7 @@ stages:
     deps:
       - notebooks/00_demo.ipynb
       - src/caevpr/notebook.py
+      - src/caevpr/machine.py
       - src/caevpr/params.py
       - src/caevpr/demo.py
       - src/caevpr/robotcar.py
@@ -30,6 +31,7 @@ stages:
     deps:
       - notebooks/01_split.ipynb
       - src/caevpr/notebook.py
+      - src/caevpr/machine.py
       - src/caevpr/params.py
       - src/caevpr/split.py
       - src/caevpr/data.py
@@ -69,6 +71,7 @@ stages:
     deps:
       - notebooks/02_features.ipynb
       - src/caevpr/notebook.py
+      - src/caevpr/machine.py
       - src/caevpr/params.py
       - src/caevpr/backbones.py
       - src/caevpr/features.py
@@ -108,6 +111,7 @@ stages:
     deps: &train_deps
       - notebooks/03_train.ipynb
       - src/caevpr/notebook.py
+      - src/caevpr/machine.py
       - src/caevpr/params.py
       - src/caevpr/train.py
       - src/caevpr/cae.py
@@ -165,6 +169,7 @@ stages:
     deps:
       - notebooks/04_baselines.ipynb
       - src/caevpr/notebook.py
+      - src/caevpr/machine.py
       - src/caevpr/progress.py
       - src/caevpr/params.py
       - src/caevpr/baselines.py
@@ -203,6 +208,7 @@ stages:
       deps:
         - notebooks/05_evaluate.ipynb
         - src/caevpr/notebook.py
+        - src/caevpr/machine.py
         - src/caevpr/progress.py
         - src/caevpr/params.py
         - src/caevpr/evaluate.py
@@ -257,6 +263,7 @@ stages:
     deps:
       - notebooks/06_report.ipynb
       - src/caevpr/notebook.py
+      - src/caevpr/machine.py
       - src/caevpr/summary.py
       - src/caevpr/progress.py
       - src/caevpr/params.py

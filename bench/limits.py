@@ -19,23 +19,14 @@ from typing import Callable
 
 import torch
 
+from caevpr import machine as caevpr_machine
 from caevpr.features import bf16_supported  # the test the fast paths make
 
 
 def machine() -> str:
     """CPU model, the bf16 hardware torch finds (AMX / AVX512-BF16 / neither, the probes the fast paths use),
-    its vector ISA and the threads torch uses."""
-    model = "unknown CPU"
-    try:
-        model = next(line.split(":", 1)[1].strip() for line in open("/proc/cpuinfo") if line.startswith("model name"))
-    except (OSError, StopIteration):
-        pass
-    try:  # a private torch probe, guarded as features.bf16_supported guards it
-        amx = bool(getattr(torch.cpu, "_is_amx_tile_supported", lambda: False)())
-    except Exception:
-        amx = False
-    isa = "AMX" if amx else "AVX512-BF16" if bf16_supported() else "no native bf16"
-    return f"{model}, {isa}, {torch.backends.cpu.get_cpu_capability()}, {torch.get_num_threads()} threads, torch {torch.__version__}"
+    its vector ISA, the threads torch uses and torch's version (caevpr.machine, as stage provenance has it)."""
+    return f"{caevpr_machine.label(caevpr_machine.describe())}, torch {torch.__version__}"
 
 
 def flops(fn: Callable[[], object]) -> int:

@@ -83,6 +83,7 @@ def test_two_forced_runs_give_byte_identical_metrics_and_record_versions_and_dev
         assert first[name] == second[name], f"{name} differs between two forced runs"
     prov = json.loads((repo / "reports/provenance/03_train_efficientnet_lite0_8-8-4_c1_s43.json").read_text())
     assert prov["packages"]["torch"] and prov["cpu"] and "cuda device" in prov
+    assert prov["isa"].split(", ")[0] in ("AMX", "AVX512-BF16", "no native bf16")  # CPUs of one model name differ here
     head = subprocess.run(["git", "log", "-1", "--format=%h"], cwd=repo, capture_output=True, text=True).stdout.strip()
     assert prov["commit"] == head and isinstance(prov["local changes"], list)  # the test copy's commit
     lock = (repo / "dvc.lock").read_text()

@@ -15,6 +15,7 @@ from pathlib import Path
 
 import pandas as pd
 
+from . import machine
 from .io import atomic_write
 from .notebook import describe_commit, git_state
 from .plots import figure_title
@@ -67,7 +68,7 @@ def machines(provenance_dir: str | Path) -> list[str]:
     seen = []
     for f in sorted(Path(provenance_dir).glob("*.json")):
         p = json.loads(f.read_text())
-        m = f"{p.get('cpu', '?')}, {p.get('torch threads', '?')} threads" + (f", {p['cuda device']}" if p.get("cuda device") else "")
+        m = machine.label(p)
         if m not in seen:
             seen.append(m)
     return seen

@@ -23,6 +23,7 @@ from pathlib import Path
 import pandas as pd
 import yaml
 
+from . import machine
 from .io import atomic_dir, atomic_write
 from .notebook import describe_commit, duration
 
@@ -71,12 +72,6 @@ def locked_outs(run: Path) -> dict[str, str]:
             for o in stage.get("outs", []) if "md5" in o and not o["md5"].endswith(".dir")}
 
 
-def machine(prov: dict) -> str:
-    """A stage's machine as provenance records it: CPU and threads, and the GPU if one was used."""
-    return f"{prov.get('cpu', '?')}, {prov.get('torch threads', '?')} threads" + (
-        f", {prov['cuda device']}" if prov.get("cuda device") else "")
-
-
 def stages(reports: Path) -> list[Stage]:
     """Every stage notebook's provenance, in pipeline order."""
     out = []
@@ -86,7 +81,7 @@ def stages(reports: Path) -> list[Stage]:
         out.append(Stage(
             notebook=f.stem,
             commit=describe_commit(prov) if "commit" in prov else "not recorded (provenance before it named commits)",
-            machine=machine(prov), seconds=duration(rendered) if rendered.is_file() else None))
+            machine=machine.label(prov), seconds=duration(rendered) if rendered.is_file() else None))
     return out
 
 

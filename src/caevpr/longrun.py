@@ -1,0 +1,179 @@
+"""A run longer than a session (the full configs/real.yaml run: hours of CAE training on 2 cores) done in
+pieces that survive a fresh checkout. What the run is (`runs/<name>/run.yaml`: a configuration and the keys
+set over it) and its checkpoints (`runs/<name>/models/`) are committed; the run itself happens in a git
+worktree `.runs/<name>` (git-ignored), where `dvc repro` recomputes the features and resumes the training.
+
+    python -m caevpr.longrun start runs/real   # worktree at HEAD, params and checkpoints put in place
+    cd .runs/real && . .venv/bin/activate && PYTHONPATH=$PWD/src nice dvc repro
+    python -m caevpr.longrun save runs/real    # checkpoints further on than the saved ones, back
+
+Resuming is train.py's: a checkpoint is taken up only when its identity (code version, configuration, seed,
+precision, the stores' weights and images) is this run's. `runs/<name>/pieces.csv` says which epochs ran
+on which machine and commit.
+"""
+from __future__ import annotations
+
+import argparse
+import os
+import shutil
+import subprocess
+import sys
+from dataclasses import dataclass
+from datetime import date
+from pathlib import Path
+
+import pandas as pd
+import yaml
+
+from . import machine
+from .io import atomic_write
+from .notebook import git_state
+
+SAVED = ("state.pt", "best.pt")  # train.py rewrites last.pt from state.pt when it reloads a finished CAE
+MODELS = Path("data/models")
+
+
+class LongRunError(ValueError):
+    """A long run that cannot start or be saved; the message names the file and what to do."""
+
+
+@dataclass
+class Progress:
+    """How far one CAE's training is, from its checkpoint."""
+
+    config: str
+    epoch: int
+    history: list[dict]
+
+    @classmethod
+    def of(cls, folder: Path) -> "Progress | None":
+        import torch
+
+        state = folder / "state.pt"
+        if not state.is_file():
+            return None
+        s = torch.load(state, map_location="cpu", weights_only=True)
+        return cls(folder.name, int(s["epoch"]), list(s["history"]))
+
+    def seconds(self, after: int) -> float:
+        """Seconds of the epochs after epoch `after` (as train.py timed them)."""
+        return float(sum(h["seconds"] for h in self.history if h["epoch"] > after))
+
+    def last_r1(self) -> float | None:
+        rows = [h for h in self.history if h["val_r1"] == h["val_r1"]]  # not NaN: epochs with validation recall
+        return rows[-1]["val_r1"] if rows else None
+
+
+def _git(root: Path, *args: str) -> str:
+    return subprocess.run(["git", "-C", str(root), *args], check=True, capture_output=True, text=True).stdout.strip()
+
+
+def params_of(run: Path, root: Path) -> str:
+    """The run's params.yaml: its configuration with the `set` keys (dotted, as `dvc exp run -S`) replaced."""
+    spec_file = run / "run.yaml"
+    if not spec_file.is_file():
+        raise LongRunError(f"{spec_file} not found: a long run is a folder with run.yaml (config: and set:)")
+    spec = yaml.safe_load(spec_file.read_text()) or {}
+    config = root / str(spec.get("config", ""))
+    if not spec.get("config") or not config.is_file():
+        raise LongRunError(f"{spec_file}: config {spec.get('config')!r} is not a file of the repository")
+    P = yaml.safe_load(config.read_text())
+    for key, value in (spec.get("set") or {}).items():
+        *path, last = key.split(".")
+        node = P
+        for k in path:
+            if not isinstance(node.get(k), dict):
+                raise LongRunError(f"{spec_file}: set {key!r}: {config.name} has no section {k!r} there")
+            node = node[k]
+        if last not in node:
+            raise LongRunError(f"{spec_file}: set {key!r}: {config.name} has no key {last!r} to replace")
+        node[last] = value
+    head = f"# made by `python -m caevpr.longrun start {run.relative_to(root)}` from {spec['config']}; do not edit here\n"
+    return head + yaml.safe_dump(P, sort_keys=False)
+
+
+def _copy(files: list[Path], to: Path) -> None:
+    for f in files:
+        with atomic_write(to / f.name, needed=f.stat().st_size) as tmp:
+            shutil.copyfile(f, tmp)
+
+
+def start(run: str | Path, root: str | Path = ".") -> Path:
+    """Make (or move to HEAD) the worktree `.runs/<name>`, write its params.yaml and put in it each saved
+    checkpoint that is further on than its own. Returns the worktree."""
+    root, run = Path(root).resolve(), Path(run).resolve()
+    params = params_of(run, root)
+    tree = root / ".runs" / run.name
+    head = _git(root, "rev-parse", "HEAD")
+    if not tree.exists():
+        _git(root, "worktree", "prune")
+        _git(root, "worktree", "add", "--detach", str(tree), head)
+    elif _git(tree, "rev-parse", "HEAD") != head:
+        lock = (tree / "dvc.lock").read_bytes() if (tree / "dvc.lock").is_file() else None
+        _git(tree, "checkout", "--detach", "-f", head)  # the worktree's only changes: params.yaml and dvc.lock
+        if lock is not None:
+            (tree / "dvc.lock").write_bytes(lock)  # so DVC sees what it ran there, and reruns only what changed
+    with atomic_write(tree / "params.yaml") as tmp:
+        tmp.write_text(params)
+    for name, target in ((".venv", root / ".venv"), ("../shared", root.parent / "shared")):
+        link = tree / name
+        if target.exists() and not link.exists():
+            link.symlink_to(target)  # the params' ../shared/... paths resolve from the worktree as from the root
+    for saved in sorted((run / "models").glob("*/")):
+        here = tree / MODELS / saved.name
+        mine, theirs = Progress.of(saved), Progress.of(here)
+        if mine and (theirs is None or mine.epoch > theirs.epoch):
+            _copy([saved / f for f in SAVED if (saved / f).is_file()], here)
+            print(f"{saved.name}: checkpoint after epoch {mine.epoch} restored")
+    return tree
+
+
+def save(run: str | Path, root: str | Path = ".") -> pd.DataFrame:
+    """Copy each of the worktree's checkpoints that is further on than the saved one into `runs/<name>/models/`
+    and add a row per CAE to pieces.csv (epochs, seconds, this machine, the worktree's commit). Returns the
+    run's progress, one row per CAE."""
+    root, run = Path(root).resolve(), Path(run).resolve()
+    tree = root / ".runs" / run.name
+    if not tree.is_dir():
+        raise LongRunError(f"{tree} not found: run `python -m caevpr.longrun start {run.relative_to(root)}` first")
+    pieces_file = run / "pieces.csv"
+    pieces = pd.read_csv(pieces_file) if pieces_file.is_file() else pd.DataFrame()
+    commit = git_state(tree)["commit"]
+    rows, progress = [], []
+    for here in sorted((tree / MODELS).glob("*/")):
+        now = Progress.of(here)
+        if now is None:
+            continue
+        before = Progress.of(run / "models" / here.name)
+        after = before.epoch if before else 0
+        if now.epoch > after:
+            _copy([here / f for f in SAVED if (here / f).is_file()], run / "models" / here.name)
+            rows.append({"date": date.today().isoformat(), "config": now.config, "from_epoch": after + 1,
+                         "to_epoch": now.epoch, "seconds": round(now.seconds(after), 1), "commit": commit,
+                         "machine": machine.label(machine.describe())})
+        progress.append({"config": now.config, "epoch": max(now.epoch, after), "val_r1": now.last_r1()})
+    if rows:
+        with atomic_write(pieces_file) as tmp:
+            pd.concat([pieces, pd.DataFrame(rows)], ignore_index=True).to_csv(tmp, index=False)
+    return pd.DataFrame(progress)
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m caevpr.longrun", description=__doc__.split("\n\n")[0])
+    ap.add_argument("action", choices=["start", "save"])
+    ap.add_argument("run", help="the run's folder, e.g. runs/real (holding run.yaml)")
+    a = ap.parse_args(argv)
+    try:
+        if a.action == "start":
+            tree = start(a.run)
+            print(f"then: cd {os.path.relpath(tree)} && . .venv/bin/activate && PYTHONPATH=$PWD/src nice dvc repro")
+        else:
+            print(save(a.run).to_string(index=False))
+    except LongRunError as err:
+        print(f"error: {err}", file=sys.stderr)
+        return 2
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,86 @@
+"""caevpr.longrun: a long run's checkpoints go into the repository and come back into a fresh worktree."""
+import subprocess
+
+import pandas as pd
+import pytest
+import torch
+import yaml
+
+from caevpr import longrun
+
+
+def state(epoch: int) -> dict:
+    """A checkpoint as train.py writes it (its identity left out: only train.py reads that)."""
+    history = [{"epoch": e, "train_loss": 1.0 / (e + 1), "val_loss": 1.0, "val_r1": 0.1 * e if e % 5 == 0 else float("nan"),
+                "val_r5": float("nan"), "seconds": 10.0} for e in range(epoch + 1)]
+    return {"epoch": epoch, "model": {"w": torch.full((3,), float(epoch))}, "history": history}
+
+
+@pytest.fixture
+def repo(tmp_path):
+    """A git repository with a configuration and a long run of it, its checkpoint saved after epoch 5."""
+    root = tmp_path / "repo"
+    (root / "configs").mkdir(parents=True)
+    (root / "configs" / "c.yaml").write_text("features:\n  fast: true  # a comment\n  batch_size: 16\ntrain:\n  fast: true\n")
+    run = root / "runs" / "r"
+    (run / "models" / "cae_s43").mkdir(parents=True)
+    (run / "run.yaml").write_text("config: configs/c.yaml\nset:\n  features.fast: false\n  train.fast: false\n")
+    torch.save(state(5), run / "models" / "cae_s43" / "state.pt")
+    torch.save({"epoch": 5, "model": {}}, run / "models" / "cae_s43" / "best.pt")
+    for cmd in (["init", "-q"], ["add", "."], ["-c", "user.name=t", "-c", "user.email=t@t", "commit", "-qm", "x"]):
+        subprocess.run(["git", "-C", str(root), *cmd], check=True)
+    return root, run
+
+
+def test_start_restores_and_save_brings_back(repo):
+    root, run = repo
+    tree = longrun.start(run, root)
+    assert tree == root / ".runs" / "r" and (tree / ".git").is_file()  # a git worktree
+    assert yaml.safe_load((tree / "params.yaml").read_text()) == {"features": {"fast": False, "batch_size": 16},
+                                                                   "train": {"fast": False}}
+    here = tree / "data" / "models" / "cae_s43"
+    assert torch.load(here / "state.pt", weights_only=True)["epoch"] == 5
+    assert (here / "best.pt").read_bytes() == (run / "models" / "cae_s43" / "best.pt").read_bytes()
+
+    torch.save(state(8), here / "state.pt")  # this session trained three more epochs
+    (tree / "data" / "models" / "other_s44").mkdir()
+    torch.save(state(2), tree / "data" / "models" / "other_s44" / "state.pt")
+    progress = longrun.save(run, root)
+    assert progress.set_index("config")["epoch"].to_dict() == {"cae_s43": 8, "other_s44": 2}
+    assert progress.set_index("config")["val_r1"].to_dict()["cae_s43"] == pytest.approx(0.5)
+    assert torch.load(run / "models" / "cae_s43" / "state.pt", weights_only=True)["epoch"] == 8
+    pieces = pd.read_csv(run / "pieces.csv")
+    assert pieces[["config", "from_epoch", "to_epoch", "seconds"]].values.tolist() == [
+        ["cae_s43", 6, 8, 30.0], ["other_s44", 1, 2, 20.0]]
+    assert pieces["commit"].str.len().min() >= 7 and pieces["machine"].str.contains("threads").all()
+
+    assert len(pd.read_csv(run / "pieces.csv")) == len(longrun.save(run, root)) == 2  # nothing new: no new piece
+
+    torch.save(state(3), here / "state.pt")  # an older checkpoint in the worktree is replaced by the saved one
+    longrun.start(run, root)
+    assert torch.load(here / "state.pt", weights_only=True)["epoch"] == 8
+
+
+def test_start_moves_worktree_to_head_and_keeps_its_lock(repo):
+    root, run = repo
+    tree = longrun.start(run, root)
+    (tree / "dvc.lock").write_text("what dvc ran here\n")
+    (root / "README.md").write_text("new\n")
+    subprocess.run(["git", "-C", str(root), "add", "."], check=True)
+    subprocess.run(["git", "-C", str(root), "-c", "user.name=t", "-c", "user.email=t@t", "commit", "-qm", "y"], check=True)
+    longrun.start(run, root)
+    assert (tree / "README.md").read_text() == "new\n" and (tree / "dvc.lock").read_text() == "what dvc ran here\n"
+
+
+def test_bad_run_files_are_named(repo, capsys):
+    root, run = repo
+    (run / "run.yaml").write_text("config: configs/c.yaml\nset:\n  train.epochz: 3\n")
+    with pytest.raises(longrun.LongRunError, match=r"run.yaml: set 'train.epochz': c.yaml has no key 'epochz'"):
+        longrun.start(run, root)
+    (run / "run.yaml").write_text("config: configs/missing.yaml\n")
+    with pytest.raises(longrun.LongRunError, match="configs/missing.yaml"):
+        longrun.start(run, root)
+    assert longrun.main(["start", str(root / "runs" / "none")]) == 2
+    assert "none/run.yaml not found" in capsys.readouterr().err
+    with pytest.raises(longrun.LongRunError, match="longrun start"):
+        longrun.save(run, root)  # no worktree yet
