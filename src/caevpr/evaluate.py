@@ -175,10 +175,10 @@ def write_results(pair: EvalPair, results: list[MethodResult], unavailable: list
             for r in results}
     tables = {
         plots_folder / PR_FILE: pd.concat([pd.DataFrame({
-            "method": r.method.label, "name": r.method.name, "order": np.arange(len(r.pr.recall)), "recall": r.pr.recall,
+            "method": r.method.curve_label, "name": r.method.name, "order": np.arange(len(r.pr.recall)), "recall": r.pr.recall,
             "precision": r.pr.precision, "recall_of_queries": r.pr.recall_of_queries}) for r in results]) if results else pd.DataFrame(),
         plots_folder / DISTANCES_FILE: pd.concat([pd.DataFrame({
-            "method": r.method.label, "name": r.method.name,
+            "method": r.method.curve_label, "name": r.method.name,
             "distance": (r.distances.edges[:-1] + r.distances.edges[1:]) / 2,
             "true": r.distances.true_counts, "false": r.distances.false_counts}) for r in results]) if results else pd.DataFrame(),
     }

@@ -57,6 +57,11 @@ class Method:
                  "pca_whiten": "PCA-whitened", "netvlad": "NetVLAD", "rp": "random projection"}
         return f"{self.backbone} {names[self.kind]} ({self.dim}-d)" if self.dim else f"{self.backbone} {names[self.kind]}"
 
+    @property
+    def curve_label(self) -> str:
+        """The label and a CAE's seed: `dvc plots show` draws one curve per label, so each trained model has its own."""
+        return f"{self.label} seed {self.seed}" if self.kind == "cae" else self.label
+
 
 def cae_methods(P, backbone: str) -> list[Method]:
     """Every CAE that `train` trains on `backbone` (its lists' combinations, one per seed, then `train.extra`), with
