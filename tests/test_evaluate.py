@@ -90,7 +90,7 @@ def test_evaluation_and_report_from_saved_results(tmp_path):
     E.write_results(pair, results, missing, tmp_path / "eval" / pair.name, tmp_path / "plots" / pair.name,
                     tmp_path / "metrics.json")
     pr = pd.read_csv(tmp_path / "plots" / pair.name / E.PR_FILE)  # one file, every method: one chart in dvc plots
-    assert list(dict.fromkeys(pr["method"])) == [r.method.label for r in results]
+    assert list(dict.fromkeys(pr["method"])) == [r.method.curve_label for r in results]
     assert (pr.loc[pr["name"] == "raw synthetic", "precision"].to_numpy() == pytest.approx(raw.pr.precision, abs=1e-5))
     dist = pd.read_csv(tmp_path / "plots" / pair.name / E.DISTANCES_FILE)
     assert dist.loc[dist["name"] == "gem synthetic", "false"].sum() == results[1].distances.false_counts.sum()
