@@ -265,11 +265,12 @@ def figure7(results: dict[str, PairResults], methods: list[str], title: str) -> 
     fig, axes = plt.subplots(1, len(results), figsize=(4.6 * len(results), 4.0), squeeze=False, sharey=True)
     first = next(iter(results.values())).summary["methods"]
     info = {m: first[m] for m in methods if m in first}
+    fam = {m: family(x["kind"], x["group"]) for m, x in info.items()}
     members = {}
-    for m, x in info.items():
-        members.setdefault(family(x["kind"], x["group"]), []).append(m)
-    colour = {m: family_colour(x["kind"], x["group"], members[family(x["kind"], x["group"])].index(m),
-                               len(members[family(x["kind"], x["group"])])) for m, x in info.items()}
+    for m in info:
+        members.setdefault(fam[m], []).append(m)
+    colour = {m: family_colour(x["kind"], x["group"], members[fam[m]].index(m), len(members[fam[m]]))
+              for m, x in info.items()}
     for ax, (name, r) in zip(axes[0], results.items()):
         for method in methods:
             d = r.pr[r.pr["method"] == method]
