@@ -61,7 +61,7 @@ train:                       # one CAE per combination of the lists below (a DVC
   d2: [128]
   d3: [32, 128]              # descriptor = d3 x 4 x 8: 1024-d and the paper's 4096-d
   variants: [c1]             # c1 = the paper's; c2 = Table 2's 3x3 stride-1 encoder
-  epochs: 15                 # the paper: 50 (on ~24k maps); the demo's validation Recall@1 levels off by ~epoch 9 (reports/figures/train_*.png)
+  epochs: 12                 # the paper: 50 (on ~24k maps); on the demo validation Recall@1 at epoch 12 was at least epoch 15's for both CAEs (e52a24f)
   batch_size: 32             # the paper: 128; 32 gives the small demo 4x the updates per epoch (see README)
   lr: 0.001                  # Adam (the paper)
   seeds: [43]                 # one CAE per seed (the authors' code: 43); several give Table 3 their mean and range

@@ -225,3 +225,18 @@ def test_training_uses_bf16_only_where_the_hardware_has_it(monkeypatch):
     assert T.training_precision(True, cpu) == "fp32" and T.training_precision(True, cuda) == "bf16-autocast"
     monkeypatch.setattr(T, "bf16_supported", lambda: True)
     assert T.training_precision(True, cpu) == "bf16-autocast" and T.training_precision(False, cpu) == "fp32"
+
+
+def test_pairs_sharing_a_database_describe_it_once_with_the_same_recall(tmp_path, monkeypatch):
+    split, stores = _world(tmp_path)
+    val = next(p for p in split.pairs if p.region == "val")
+    twin = EvalPair("day__night_again", val.database, val.query, val.positives, region="val")
+    model = T.CAE(T.CAEConfig(SHAPE, 4, 4, 4, "c1")).eval()
+    alone = [T.pair_recall(model, stores, p) for p in (val, twin)]
+    described = []
+    real = T.describe
+    monkeypatch.setattr(T, "describe", lambda m, s, t: described.append(t.name) or real(m, s, t))
+    cache = {}
+    shared = [T.pair_recall(model, stores, p, cache=cache) for p in (val, twin)]
+    assert shared == alone
+    assert sorted(described) == ["day", "night"]  # the database and the queries once each, not twice

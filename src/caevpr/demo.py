@@ -37,11 +37,24 @@ def _hash(*ints) -> np.ndarray:
     """A vectorised integer hash to [0, 1): the same inputs always give the same value."""
     h = np.uint32(2166136261)
     for k, v in enumerate(ints):
-        v = np.asarray(v).astype(np.int64).astype(np.uint32)
-        h = (h ^ (v * np.uint32((0x9E3779B1 + 0x632BE5AB * k) & 0xFFFFFFFF))) * np.uint32(16777619)
-        h ^= h >> np.uint32(15)
-        h *= np.uint32(0x2C1B3C6D)
-        h ^= h >> np.uint32(12)
+        h = _mix(h, v, k)
+    return _unit(h)
+
+
+def _mix(h, v, k: int):
+    """One step of `_hash`: fold the k-th input `v` into the state `h` (uint32)."""
+    v = np.asarray(v)
+    v = (v if v.dtype.kind in "iu" else v.astype(np.int64)).astype(np.uint32)  # floats via int64: wraps negatives
+    v *= np.uint32((0x9E3779B1 + 0x632BE5AB * k) & 0xFFFFFFFF)
+    h = np.bitwise_xor(h, v, out=v if v.ndim else None)  # in place: these arrays are a frame's size
+    h *= np.uint32(16777619)
+    h ^= h >> np.uint32(15)
+    h *= np.uint32(0x2C1B3C6D)
+    h ^= h >> np.uint32(12)
+    return h
+
+
+def _unit(h) -> np.ndarray:
     return (h >> np.uint32(8)).astype(np.float32) / np.float32(1 << 24)
 
 
@@ -51,8 +64,10 @@ def _value_noise(x, y, seed: int) -> np.ndarray:
     fx, fy = x - x0, y - y0
     fx, fy = fx * fx * (3 - 2 * fx), fy * fy * (3 - 2 * fy)
     xi, yi = x0.astype(np.int64), y0.astype(np.int64)
-    a, b = _hash(xi, yi, seed), _hash(xi + 1, yi, seed)
-    c, d = _hash(xi, yi + 1, seed), _hash(xi + 1, yi + 1, seed)
+    h0 = np.uint32(2166136261)
+    left, right = _mix(h0, xi, 0), _mix(h0, xi + 1, 0)  # _hash(x, y, seed) of the four corners, x folded once per column
+    a, b = (_unit(_mix(_mix(h, yi, 1), seed, 2)) for h in (left, right))
+    c, d = (_unit(_mix(_mix(h, yi + 1, 1), seed, 2)) for h in (left, right))
     return (a * (1 - fx) + b * fx) * (1 - fy) + (c * (1 - fx) + d * fx) * fy
 
 
@@ -410,10 +425,9 @@ class Renderer:
         self._draw_objects(img, depth, drive, k, o, fwd, right, look, lamps)
 
         # ---- atmosphere, exposure, sensor
-        finite = np.isfinite(depth)
-        fog = np.exp(-depth[finite] / look.fog_m)[:, None]
+        fog = np.exp(-depth / look.fog_m)[..., None]  # 0 where no surface was hit (the sky, left as it is)
         haze = np.array(look.sky_horizon, np.float32) * (0.6 if look.night else 1.0)
-        img[finite] = img[finite] * fog + haze * (1 - fog)
+        img = np.where(np.isfinite(depth)[..., None], img * fog + haze * (1 - fog), img)
         if look.desaturate:
             grey = img.mean(axis=2, keepdims=True)
             img = img * (1 - look.desaturate) + grey * look.desaturate

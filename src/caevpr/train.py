@@ -165,9 +165,18 @@ def describe(model: CAE, stores: dict[str, FeatureStore], traversal, batch_size:
     return np.concatenate(out)
 
 
-def pair_recall(model: CAE, stores: dict[str, FeatureStore], pair: EvalPair, ns=(1, 5)) -> dict[int, float]:
-    db = retrieval.InMemory(describe(model, stores, pair.database))
-    q = retrieval.InMemory(describe(model, stores, pair.query))
+def pair_recall(model: CAE, stores: dict[str, FeatureStore], pair: EvalPair, ns=(1, 5), cache: dict | None = None) -> dict[int, float]:
+    """Recall@ns of the CAE's descriptors on a pair. `cache`: descriptors by (traversal, images), shared by the
+    pairs of one validation round, so that a database two pairs share is described once."""
+    cache = {} if cache is None else cache
+
+    def described(t):
+        key = (t.name, t.images)
+        if key not in cache:
+            cache[key] = describe(model, stores, t)
+        return cache[key]
+
+    db, q = retrieval.InMemory(described(pair.database)), retrieval.InMemory(described(pair.query))
     return metrics.recall_at_n(retrieval.top_k(q, db, max(ns)), pair.positives, ns)
 
 
@@ -284,7 +293,8 @@ def train(
         row = {"epoch": epoch, "train_loss": train_loss, "val_loss": reconstruction_loss(model, val_set, tp.batch_size),
                "val_r1": math.nan, "val_r5": math.nan, "seconds": seconds}
         if epoch % tp.eval_every == 0 or epoch == tp.epochs:
-            r = [pair_recall(model, stores, p) for p in val_pairs]
+            cache = {}  # one model, one round: each traversal described once
+            r = [pair_recall(model, stores, p, cache=cache) for p in val_pairs]
             row["val_r1"] = float(np.mean([x[1] for x in r]))
             row["val_r5"] = float(np.mean([x[5] for x in r]))
         return row
