@@ -20,6 +20,8 @@ import numpy as np
 import torch
 from torch import nn
 
+from .io import file_digest
+
 MEAN_FILE = "img_mean.npy"
 SUMS_FILE = "SHA256SUMS"
 
@@ -35,14 +37,6 @@ class Loaded:
     state: dict[str, torch.Tensor]
     mean: tuple[float, float, float] | None  # RGB, 0..255; None: the file has none
     identity: str
-
-
-def sha256(path: Path) -> str:
-    h = hashlib.sha256()
-    with path.open("rb") as fh:
-        for block in iter(lambda: fh.read(1 << 22), b""):
-            h.update(block)
-    return h.hexdigest()
 
 
 def _convs(trunk: nn.Module) -> list[tuple[str, nn.Conv2d]]:
@@ -79,7 +73,7 @@ def _check_sums(folder: Path, used: list[Path]) -> None:
             listed[name.strip().lstrip("*")] = digest
     for p in used:
         want = listed.get(p.name)
-        if want and sha256(p) != want:
+        if want and file_digest(p) != want:
             raise WeightsFileError(f"{p}: SHA-256 differs from {sums}; the file is damaged, download it again")
 
 
@@ -122,7 +116,7 @@ def read_uoguelph(folder: Path, trunk: nn.Module) -> Loaded:
         raise WeightsFileError(f"{mean_image}: shape {m.shape}, expected (3, H, W) (RGB mean image)")
     used.append(mean_image)
     _check_sums(folder, used)
-    digest = hashlib.sha256("".join(f"{sha256(p)}  {p.name}\n" for p in sorted(used)).encode()).hexdigest()
+    digest = hashlib.sha256("".join(f"{file_digest(p)}  {p.name}\n" for p in sorted(used)).encode()).hexdigest()
     mean = tuple(round(float(v), 4) for v in m.reshape(3, -1).mean(axis=1))
     return Loaded(state, mean, f"folder:{folder.name}:sha256={digest[:16]}")
 
@@ -193,4 +187,4 @@ def read_matconvnet(path: Path, trunk: nn.Module) -> Loaded:
         if avg.shape[-1] != 3:
             raise WeightsFileError(f"{path}: averageImage has shape {avg.shape}, expected (3,) or (H, W, 3)")
         mean = tuple(round(float(v), 4) for v in avg.reshape(-1, 3).mean(axis=0))
-    return Loaded(state, mean, f"file:{path.name}:sha256={sha256(path)[:16]}")
+    return Loaded(state, mean, f"file:{path.name}:sha256={file_digest(path)[:16]}")

@@ -23,6 +23,7 @@ import torch
 from torch import nn
 
 from . import alexnet_weights
+from .io import file_digest
 
 IMAGENET = "imagenet"
 RANDOM = "random"
@@ -371,7 +372,7 @@ def load_backbone(name: str, weights: str = IMAGENET, preprocess: str = "auto", 
     else:
         path = Path(weights)
         state = read_checkpoint(path)
-        identity = f"file:{path.name}:sha256={alexnet_weights.sha256(path)[:16]}"
+        identity = f"file:{path.name}:sha256={file_digest(path)[:16]}"
         if _looks_like_netvlad(state):
             auto = PREPROCESS["matconvnet"]
         trunk.load_state_dict(match_state_dict(trunk, state, f"weights file {path}"))

@@ -13,7 +13,6 @@ under a temporary name and replaces the old one only when complete.
 from __future__ import annotations
 
 import argparse
-import hashlib
 import json
 import shutil
 import sys
@@ -24,7 +23,7 @@ import pandas as pd
 import yaml
 
 from . import machine
-from .io import atomic_dir, atomic_write
+from .io import atomic_dir, atomic_write, file_digest
 from .notebook import describe_commit, duration
 
 # (pattern under reports/, folder in the publication, needed): the tables and figures stay at the top, flat,
@@ -50,11 +49,6 @@ class Stage:
     commit: str
     machine: str
     seconds: float | None
-
-
-def _md5(path: Path) -> str:
-    with open(path, "rb") as f:
-        return hashlib.file_digest(f, "md5").hexdigest()
 
 
 def locked_outs(run: Path) -> dict[str, str]:
@@ -110,7 +104,7 @@ def verify(run: Path, files: list[tuple[Path, str]]) -> None:
         if rel not in outs:
             raise PublishError(f"{f} is not an output of any stage in {run / 'dvc.lock'}: left from another run? "
                                f"Delete it, or run `dvc repro` in {run}")
-        if _md5(f) != outs[rel]:
+        if file_digest(f, "md5") != outs[rel]:
             raise PublishError(f"{f} differs from what its stage wrote (md5 in {run / 'dvc.lock'}): edited or stale; "
                                f"run `dvc repro` in {run} to remake it")
 
