@@ -1,4 +1,6 @@
 """Backbones: the cut before the ReLU, map shapes, weight sources and the packaged ImageNet weights."""
+import dataclasses
+import json
 import typing
 import urllib.error
 
@@ -27,9 +29,31 @@ def test_registry_and_params_name_the_same_backbones():
     ("alexnet_caffenet", (256, 28, 38)),
     ("efficientnet_lite0", (112, 30, 40)),
 ])
-def test_map_shapes_at_the_papers_resolution(name, shape):
+def test_map_shapes_at_the_papers_resolution(name, shape, tmp_path, monkeypatch):
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path))  # an empty memo: the dry run itself
     assert B.output_shape(name, 480, 640) == shape
     assert B.architecture(name).channels == shape[0]
+
+
+def test_a_remembered_shape_is_the_dry_runs_and_a_bad_memo_is_not_trusted(tmp_path, monkeypatch):
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path))
+    memo = B.shape_memo()
+    assert memo.is_relative_to(tmp_path) and not memo.exists()
+    first = B.output_shape("alexnet", 240, 320)
+    assert json.loads(memo.read_text()) == {"alexnet 240x320": list(first)}
+    arch = B.architecture("alexnet")
+    monkeypatch.setitem(B.ARCHITECTURES, "alexnet", dataclasses.replace(arch, build=lambda: pytest.fail("dry run repeated")))
+    assert B.output_shape("alexnet", 240, 320) == first  # from the memo, no network built
+    monkeypatch.setitem(B.ARCHITECTURES, "alexnet", arch)
+    memo.write_text("{not json")
+    assert B.output_shape("alexnet", 240, 320) == first  # a damaged memo: the dry run again, and rewritten
+    assert json.loads(memo.read_text()) == {"alexnet 240x320": list(first)}
+    not_a_folder = tmp_path / "file"
+    not_a_folder.write_text("")
+    monkeypatch.setenv("XDG_CACHE_HOME", str(not_a_folder))  # a cache that cannot be written, even by root
+    assert B.output_shape("alexnet", 224, 224) == (256, 13, 13)  # computed, not kept, no error
+    with pytest.raises(ValueError, match="unknown backbone"):
+        B.output_shape("alexnett", 240, 320)
 
 
 def _conv5_by_hook(full_features: torch.nn.Sequential, conv_index: int, x: torch.Tensor) -> torch.Tensor:

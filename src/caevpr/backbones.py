@@ -10,10 +10,14 @@ architecture: files that carry their training mean give it.
 """
 from __future__ import annotations
 
+import hashlib
 import importlib
 import importlib.metadata
 import importlib.util
+import json
+import os
 import re
+import sys
 from contextlib import nullcontext
 from dataclasses import dataclass
 from pathlib import Path
@@ -23,7 +27,7 @@ import torch
 from torch import nn
 
 from . import alexnet_weights
-from .io import file_digest
+from .io import atomic_write, file_digest
 
 IMAGENET = "imagenet"
 RANDOM = "random"
@@ -402,11 +406,45 @@ def _released_alexnet(name: str, path: Path, trunk: Trunk) -> "alexnet_weights.L
 
 
 def output_shape(name: str, height: int, width: int) -> tuple[int, int, int]:
-    """(C, h, w) of backbone `name`'s map at `height x width` input, found by a dry run on the meta device."""
+    """(C, h, w) of backbone `name`'s map at `height x width` input, found by a dry run on the meta device.
+
+    Remembered in a small JSON file of the user's cache (`shape_memo()`), since the dry run imports timm and builds
+    the network: 2-5 s at the start of every stage notebook, whose params are checked against it."""
+    architecture(name)  # an unknown name fails here, memo or not
+    memo = shape_memo()
+    key = f"{name} {height}x{width}"
+    try:
+        known = json.loads(memo.read_text())
+    except (OSError, ValueError):
+        known = {}
+    if isinstance(known.get(key), list) and len(known[key]) == 3:
+        return tuple(int(x) for x in known[key])
     with torch.device("meta"):
         trunk = architecture(name).build()
         out = trunk(torch.empty(1, 3, height, width))
-    return tuple(out.shape[1:])
+    shape = tuple(int(x) for x in out.shape[1:])
+    try:  # best effort: a read-only cache only costs the dry run next time
+        memo.parent.mkdir(parents=True, exist_ok=True)
+        with atomic_write(memo) as tmp:
+            tmp.write_text(json.dumps({**known, key: list(shape)}, indent=0))
+    except OSError:
+        pass
+    return shape
+
+
+def shape_memo() -> Path:
+    """The file `output_shape` remembers shapes in: one per version of this module, alexnet_weights.py and the
+    libraries the networks come from, so that a change to any of them starts a new one."""
+    versions = []
+    for package in ("torch", "torchvision", "timm"):
+        try:
+            versions.append(f"{package}={importlib.metadata.version(package)}")
+        except importlib.metadata.PackageNotFoundError:
+            versions.append(f"{package}=none")
+    sources = b"".join(Path(m.__file__).read_bytes() for m in (sys.modules[__name__], alexnet_weights))
+    tag = hashlib.sha256(sources + " ".join(versions).encode()).hexdigest()[:16]
+    root = Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache")
+    return root / "caevpr" / f"output_shapes-{tag}.json"
 
 
 def weights_problem(name: str, weights: str) -> str | None:

@@ -10,7 +10,6 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
-from sklearn.neighbors import NearestNeighbors
 
 IMAGE_FORMATS = ("rgb", "bayer_gbrg")
 
@@ -126,6 +125,8 @@ class EvalPair:
         """Correct = database images within `radius_m` metres of the query (the paper: 25 m)."""
         if database.positions is None or query.positions is None:
             raise ValueError(f"pair {name!r}: a radius needs positions on both traversals")
+        from sklearn.neighbors import NearestNeighbors  # here: scikit-learn takes a second or two to import
+
         nn = NearestNeighbors(radius=radius_m).fit(database.positions)
         positives = nn.radius_neighbors(query.positions, return_distance=False)
         return cls._build(name, database, query, list(positives), criterion=f"within {radius_m:g} m", **kw)
