@@ -313,6 +313,10 @@ stages:
           cache: false
       - reports/tables/claims.csv:
           cache: false
+      - reports/tables/headline.md:
+          cache: false
+      - reports/tables/headline.csv:
+          cache: false
       - reports/index.html:
           cache: false
       - reports/figures/fig1_examples.jpg:

@@ -77,8 +77,8 @@ def test_repro_runs_every_stage_then_is_a_no_op(repo, log):
 
 
 def test_the_run_ends_with_a_summary_that_also_heads_the_landing_page(repo, log):
-    """Per pair the headline CAE's, the raw map's and the PCA rival's R@1 with intervals as the evaluation saved
-    them, the claims' verdicts as the claims table has them, and where the results are."""
+    """Per pair the headline CAE's, the raw map's and the PCA rival's R@1 and AP with intervals as the evaluation
+    saved them (reports/tables/headline.md the same), the claims' verdicts as the claims table has them, and where the results are."""
     import html
 
     summary = log[log.index("Summary (R@1"):].splitlines()
@@ -88,7 +88,8 @@ def test_the_run_ends_with_a_summary_that_also_heads_the_landing_page(repo, log)
     start = summary.index("  dbNight vs. qSnow:")
     block = summary[start + 1:start + 4]  # the CAE, the raw map and the PCA rival, one line each
     for m, line in zip((cae, raw), block):
-        assert line.split() == [*m["label"].split(), "R@1", f"{m['R@1']:.3f}", f"[{m['R@1 low']:.3f},", f"{m['R@1 high']:.3f}]"]
+        assert line.split() == [*m["label"].split(), *(x for k in ("R@1", "AP") for x in (
+            k, f"{m[k]:.3f}", f"[{m[k + ' low']:.3f},", f"{m[k + ' high']:.3f}]"))]
     claims = pd.read_csv(repo / "reports/tables/claims.csv")
     for verdict, claim in zip(claims["verdict"], claims["claim"]):
         assert any(x.split() == [*verdict.split(), *claim.split()] for x in summary), claim
@@ -97,6 +98,11 @@ def test_the_run_ends_with_a_summary_that_also_heads_the_landing_page(repo, log)
     shown = page[page.index("<pre class='summary'>") + len("<pre class='summary'>"):page.index("</pre>")]
     assert html.unescape(shown).splitlines() == summary
     assert page.index("<h2>Summary</h2>") < page.index("Table 3")
+    headline = pd.read_csv(repo / "reports/tables/headline.csv", keep_default_na=False)
+    night = headline[headline["Dataset"] == "dbNight vs. qSnow"]
+    assert list(night["method"]) == [line.split("  R@1")[0].strip() for line in block]
+    assert list(night["R@1 [95%]"].iloc[:2]) == [f"{m['R@1']:.3f} [{m['R@1 low']:.3f}, {m['R@1 high']:.3f}]" for m in (cae, raw)]
+    assert (night["paper R@1"] == "").all()  # the synthetic town is none of the paper's datasets
 
 
 def test_rendered_notebooks_carry_no_warning_box_and_no_machine_paths(repo):

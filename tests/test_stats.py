@@ -117,6 +117,42 @@ def test_paper_vs_run_says_whether_the_papers_value_lies_in_the_runs_interval():
     assert vs[vs["method"] == "NetVLAD"]["paper inside the run's interval"].isna().all()  # no counterpart, no verdict
 
 
+def test_the_headline_gives_the_cae_raw_map_and_pca_rival_with_ap_and_the_papers_values():
+    """summary.of_run on a Nordland pair: the paper's 128-128-128 c1 CAE beside OursA's published row, the raw
+    AlexNet conv5 beside the paper's AlexNet row, the PCA rival without one; the headline table says the same."""
+    import pandas as pd
+
+    from caevpr import report, summary
+
+    def saved(kind, label, group, dim, r1, ap):
+        m = _saved(kind, "alexnet_caffenet", label, group=group, dim=dim, seed=43 if kind == "cae" else None)
+        return {**m, "R@1": r1, "R@1 low": r1 - 0.02, "R@1 high": r1 + 0.02, "AP": ap, "AP low": ap - 0.03, "AP high": ap + 0.03}
+
+    methods = {
+        "cae alexnet_caffenet 128-128-128_c1_s43": saved("cae", "OursA 128-128-128 c1 (4096-d)", "cae alexnet_caffenet 128-128-128_c1", 4096, 0.55, 0.60),
+        "raw alexnet_caffenet": saved("raw", "alexnet_caffenet raw (272384-d)", "raw alexnet_caffenet", 272384, 0.40, 0.45),
+        "pca_whiten alexnet_caffenet 4096": saved("pca_whiten", "alexnet_caffenet PCA-whitened (4096-d)", "pca_whiten alexnet_caffenet 4096", 4096, 0.50, 0.70),
+    }
+    r = report.PairResults("summer__winter", {"label": "dbSummer vs. qWinter", "methods": methods},
+                           pd.DataFrame(), pd.DataFrame(), pd.DataFrame())
+    ranked = report.over_seeds({"summer__winter": r})
+    comps = pd.DataFrame([{"Dataset": "dbSummer vs. qWinter", "A": "OursA 128-128-128 c1 (4096-d)", "B": b}
+                          for b in ("alexnet_caffenet raw (272384-d)", "alexnet_caffenet PCA-whitened (4096-d)")])
+    verdicts = pd.DataFrame({"verdict": ["holds"], "claim": ["c"]})
+    s = summary.of_run(ranked, comps, verdicts, paper_datasets={"summer__winter": "Nordland"})
+    cae, raw, pca = s.pairs[0].cae, s.pairs[0].raw, s.pairs[0].pca
+    assert (cae.paper_r1, cae.paper_ap) == (0.962, 0.984)  # OursA (4096d) on Nordland, paper_table3.csv
+    assert (raw.paper_r1, raw.paper_ap) == (0.910, 0.956)  # AlexNet
+    assert pd.isna(pca.paper_r1) and pca.label == "alexnet_caffenet PCA-whitened (4096-d)"
+    assert s.lines()[2].split() == ["OursA", "128-128-128", "c1", "(4096-d)", "R@1", "0.550", "[0.530,", "0.570]",
+                                    "AP", "0.600", "[0.570,", "0.630]", "(paper:", "R@1", "0.962,", "AP", "0.984)"]
+    t = s.table()
+    assert list(t["method"]) == [cae.label, raw.label, pca.label]
+    assert list(t["paper R@1"]) == ["0.962", "0.910", ""] and t.loc[2, "AP [95%]"] == "0.700 [0.670, 0.730]"
+    # a pair that is none of the paper's datasets has no paper values
+    assert (summary.of_run(ranked, comps, verdicts).table()["paper AP"] == "").all()
+
+
 def _scores(rows):
     import pandas as pd
 

@@ -34,7 +34,7 @@ PUBLISHED = (
     ("metrics/*.json", "metrics", True), ("train/*.csv", "train", False),
     ("provenance/*.json", "provenance", True),
 )
-NEEDED_TABLES = ("table1_datasets", "table3_results", "comparisons", "claims", "paper_vs_run")
+NEEDED_TABLES = ("table1_datasets", "table3_results", "comparisons", "claims", "paper_vs_run", "headline")
 
 
 class PublishError(ValueError):
