@@ -8,6 +8,8 @@ from __future__ import annotations
 
 import pandas as pd
 
+from .methods import headline_order
+
 ALPHA = 0.05
 PAPER_BACKBONES = ("alexnet", "alexnet_matconvnet", "alexnet_caffenet", "vgg16")
 
@@ -24,12 +26,13 @@ def _verdict(better: list[bool], significant: list[bool], everywhere: bool = Tru
 
 
 def largest_caes(scores: pd.DataFrame) -> pd.DataFrame:
-    """Per pair and backbone the largest c1 CAE (the paper's encoder, as methods.headline), else the largest."""
+    """Per pair and backbone the headline CAE (methods.headline_order: the largest c1 one, the paper's encoder,
+    else the largest), the first of equals; `scores` rows name a CAE as `cae <backbone> <shape>`."""
     cae = scores[scores["method"].str.startswith("cae ")]
-    backbone = cae["method"].str.split(" ").str[1]
-    is_c1 = cae["method"].str.endswith("_c1")
-    cae = cae[is_c1 | ~is_c1.groupby(backbone).transform("any")]
-    return cae.loc[cae.groupby(["pair", backbone[cae.index]])["dim"].idxmax()]
+    parts = cae["method"].str.split(" ")
+    picks = [max(g.index, key=lambda i: headline_order(parts[i][2], cae.at[i, "dim"]))
+             for _, g in cae.groupby(["pair", parts.str[1]])]
+    return cae.loc[picks]
 
 
 def check(scores: pd.DataFrame, comparisons: pd.DataFrame, stand_in: str = "") -> pd.DataFrame:

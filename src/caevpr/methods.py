@@ -82,11 +82,15 @@ def cae_methods(P, backbone: str) -> list[Method]:
     return out
 
 
+def headline_order(shape: str, dim: int) -> tuple[bool, int]:
+    """How a CAE ranks as a run's headline one (figures 1 and 6, the claims, the summary): a `c1` encoder (the
+    paper's; an ablation such as `c2` may be larger) before any other, then the larger."""
+    return shape.endswith("_c1"), int(dim)
+
+
 def headline(caes: list[Method]) -> Method | None:
-    """The CAE that figures 1 and 6 show: the largest `c1` one (the paper's encoder; an ablation such as `c2` may
-    be larger), else the largest; the first seed of equals."""
-    c1 = [m for m in caes if m.kind == "cae" and m.shape.endswith("_c1")]
-    return max(c1 or caes, key=lambda m: m.dim, default=None)
+    """The headline CAE (headline_order); the first seed of equals."""
+    return max(caes, key=lambda m: headline_order(m.shape, m.dim), default=None)
 
 
 def pca_dimensions(P, backbone: str) -> list[int]:
