@@ -143,48 +143,59 @@ def read_matconvnet(path: Path, trunk: nn.Module) -> Loaded:
     if layers is None:
         raise WeightsFileError(f"{path}: no `layers` variable: not a MatConvNet SimpleNN model (DagNN files: "
                                f"convert with dagnn.DagNN.loadobj and save the SimpleNN form)")
-    layers = list(np.atleast_1d(layers))
-    convs = _convs(trunk)
-    want = layer_kinds(trunk)
+    kinds = _matconvnet_trunk(path, list(np.atleast_1d(layers)), trunk)
+    state = {}
+    for i, ((prefix, conv), layer) in enumerate(zip(_convs(trunk), [x for x, k in kinds if k == "conv"])):
+        state[f"{prefix}.weight"], state[f"{prefix}.bias"] = _matconvnet_conv(path, layer, conv, i)
+    return Loaded(state, _matconvnet_mean(path, net), f"file:{path.name}:sha256={file_digest(path)[:16]}")
+
+
+def _matconvnet_trunk(path: Path, layers: list, trunk: nn.Module) -> list[tuple[object, str]]:
+    """The file's layers up to the backbone's last conv with their kinds, checked against the backbone's order
+    (conv, relu, pool, lrn) and its LRN parameters."""
     kinds = {"conv": "conv", "relu": "relu", "pool": "pool", "lrn": "lrn", "normalize": "lrn"}
-    got, convs_seen = [], []
+    want, n_convs = layer_kinds(trunk), len(_convs(trunk))
+    got = []
     for layer in layers:
-        got.append(kinds.get(str(_field(layer, "type")), str(_field(layer, "type"))))
-        if got[-1] == "conv":
-            convs_seen.append(layer)
-        if len(convs_seen) == len(convs):
+        got.append((layer, kinds.get(str(_field(layer, "type")), str(_field(layer, "type")))))
+        if sum(k == "conv" for _, k in got) == n_convs:
             break
-    if got != want:
+    if [k for _, k in got] != want:
         raise WeightsFileError(
-            f"{path}: layers up to conv5 are {' '.join(got)}, the backbone's are {' '.join(want)}; "
+            f"{path}: layers up to conv5 are {' '.join(k for _, k in got)}, the backbone's are {' '.join(want)}; "
             f"alexnet_matconvnet is the Caffe order (LRN, then pool), alexnet_caffenet pool, then LRN")
     lrn_torch = [m for m in trunk.modules() if isinstance(m, nn.LocalResponseNorm)]
-    lrn_file = [layer for layer, k in zip(layers, got) if k == "lrn"]
-    for m, layer in zip(lrn_torch, lrn_file):
+    for m, layer in zip(lrn_torch, [x for x, k in got if k == "lrn"]):
         n, kappa, alpha, beta = np.asarray(_field(layer, "param"), dtype=float).ravel()[:4]
         # MatConvNet: x / (kappa + alpha * sum x^2)^beta; PyTorch divides its alpha by the size
         if (n, kappa, beta) != (m.size, m.k, m.beta) or not np.isclose(alpha * n, m.alpha):
             raise WeightsFileError(f"{path}: LRN {_field(layer, 'name')} has [N kappa alpha beta] = "
                                    f"{[n, kappa, alpha, beta]}, the backbone's is {[m.size, m.k, m.alpha / m.size, m.beta]}")
-    state = {}
-    for i, ((prefix, conv), layer) in enumerate(zip(convs, convs_seen)):
-        weights = _field(layer, "weights")
-        f, b = (weights[0], weights[1]) if weights is not None else (_field(layer, "filters"), _field(layer, "biases"))
-        out, cin, kh, kw = conv.weight.shape
-        f, b = np.asarray(f, dtype=np.float32), np.asarray(b, dtype=np.float32).ravel()
-        if f.shape != (kh, kw, cin, out) or b.shape != (out,):
-            raise WeightsFileError(
-                f"{path}: layer {_field(layer, 'name')} (conv{i + 1}) has filters {f.shape} and biases {b.shape}, "
-                f"expected {(kh, kw, cin, out)} (kh, kw, in/groups, out) and ({out},)")
-        state[f"{prefix}.weight"] = torch.from_numpy(np.ascontiguousarray(f.transpose(3, 2, 0, 1)))
-        state[f"{prefix}.bias"] = torch.from_numpy(b)
+    return got
+
+
+def _matconvnet_conv(path: Path, layer, conv: nn.Conv2d, i: int) -> tuple[torch.Tensor, torch.Tensor]:
+    """One conv layer's filters, as PyTorch's (out, in/groups, kh, kw), and biases, checked against `conv`."""
+    weights = _field(layer, "weights")
+    f, b = (weights[0], weights[1]) if weights is not None else (_field(layer, "filters"), _field(layer, "biases"))
+    out, cin, kh, kw = conv.weight.shape
+    f, b = np.asarray(f, dtype=np.float32), np.asarray(b, dtype=np.float32).ravel()
+    if f.shape != (kh, kw, cin, out) or b.shape != (out,):
+        raise WeightsFileError(
+            f"{path}: layer {_field(layer, 'name')} (conv{i + 1}) has filters {f.shape} and biases {b.shape}, "
+            f"expected {(kh, kw, cin, out)} (kh, kw, in/groups, out) and ({out},)")
+    return torch.from_numpy(np.ascontiguousarray(f.transpose(3, 2, 0, 1))), torch.from_numpy(b)
+
+
+def _matconvnet_mean(path: Path, net: dict) -> tuple[float, float, float] | None:
+    """The per-channel mean of the model's averageImage (meta.normalization or, older, normalization); None
+    where the file has none."""
     norm = _field(_field(net["meta"], "normalization"), "averageImage") if "meta" in net else None
     if norm is None and "normalization" in net:
         norm = _field(net["normalization"], "averageImage")
-    mean = None
-    if norm is not None:
-        avg = np.asarray(norm, dtype=float)
-        if avg.shape[-1] != 3:
-            raise WeightsFileError(f"{path}: averageImage has shape {avg.shape}, expected (3,) or (H, W, 3)")
-        mean = tuple(round(float(v), 4) for v in avg.reshape(-1, 3).mean(axis=0))
-    return Loaded(state, mean, f"file:{path.name}:sha256={file_digest(path)[:16]}")
+    if norm is None:
+        return None
+    avg = np.asarray(norm, dtype=float)
+    if avg.shape[-1] != 3:
+        raise WeightsFileError(f"{path}: averageImage has shape {avg.shape}, expected (3,) or (H, W, 3)")
+    return tuple(round(float(v), 4) for v in avg.reshape(-1, 3).mean(axis=0))
