@@ -10,6 +10,7 @@ architecture: files that carry their training mean give it.
 """
 from __future__ import annotations
 
+import functools
 import hashlib
 import importlib
 import importlib.metadata
@@ -435,6 +436,14 @@ def output_shape(name: str, height: int, width: int) -> tuple[int, int, int]:
 def shape_memo() -> Path:
     """The file `output_shape` remembers shapes in: one per version of this module, alexnet_weights.py and the
     libraries the networks come from, so that a change to any of them starts a new one."""
+    root = Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache")
+    return root / "caevpr" / f"output_shapes-{_memo_tag()}.json"
+
+
+@functools.lru_cache(maxsize=1)
+def _memo_tag() -> str:
+    """A hash of this module's and alexnet_weights.py's source and the torch/torchvision/timm versions (read
+    once per process: they do not change while it runs)."""
     versions = []
     for package in ("torch", "torchvision", "timm"):
         try:
@@ -442,9 +451,7 @@ def shape_memo() -> Path:
         except importlib.metadata.PackageNotFoundError:
             versions.append(f"{package}=none")
     sources = b"".join(Path(m.__file__).read_bytes() for m in (sys.modules[__name__], alexnet_weights))
-    tag = hashlib.sha256(sources + " ".join(versions).encode()).hexdigest()[:16]
-    root = Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache")
-    return root / "caevpr" / f"output_shapes-{tag}.json"
+    return hashlib.sha256(sources + " ".join(versions).encode()).hexdigest()[:16]
 
 
 def weights_problem(name: str, weights: str) -> str | None:
