@@ -25,7 +25,6 @@ from typing import Sequence
 import numpy as np
 import torch
 from torch.utils.data import DataLoader, Dataset
-from torchvision.transforms.v2 import functional as TF
 from .progress import progress
 
 from .backbones import Backbone
@@ -216,6 +215,8 @@ class _Images(Dataset):
         if self.jitter:
             rgb = color_jitter(rgb, self.jitter, i)
         if list(rgb.shape[1:]) != self.size:
+            from torchvision.transforms.v2 import functional as TF  # here: 1.5 s of imports the stages reading stores never need
+
             rgb = TF.resize(rgb, self.size, antialias=True)
         return i, rgb
 

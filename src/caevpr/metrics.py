@@ -5,7 +5,6 @@ from dataclasses import dataclass
 from typing import Sequence
 
 import numpy as np
-from sklearn.metrics import average_precision_score, precision_recall_curve
 
 from .retrieval import Neighbours
 
@@ -55,6 +54,8 @@ class PRCurve:
 def pr_curve(nn: Neighbours, positives: Sequence[np.ndarray]) -> PRCurve:
     """The PR curve and AP of a pair's top-1 decisions (scikit-learn's precision_recall_curve and
     average_precision_score on (top-1 correct?, top-1 cosine similarity)), in both recall conventions."""
+    from sklearn.metrics import average_precision_score, precision_recall_curve  # here: 1 s of imports
+
     correct = correct_matrix(nn, positives)[:, 0]
     scores = nn.similarity[:, 0]
     n, n_correct = len(correct), int(correct.sum())

@@ -16,7 +16,6 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 import pandas as pd
-from sklearn.neighbors import NearestNeighbors
 
 from .data import EvalPair, Traversal
 from .io import atomic_write
@@ -77,10 +76,18 @@ def subsample(trav: Traversal, sampling_m: float) -> Traversal:
     return trav.subset(np.asarray(keep))
 
 
+def _neighbours(**kwargs):
+    """scikit-learn's NearestNeighbors, imported here: only the split stage draws regions, and every stage
+    imports this module (to load the split) without needing it."""
+    from sklearn.neighbors import NearestNeighbors
+
+    return NearestNeighbors(**kwargs)
+
+
 def _nearest_distance(points: np.ndarray, to: np.ndarray) -> np.ndarray:
     if len(to) == 0:
         return np.full(len(points), np.inf)
-    dist, _ = NearestNeighbors(n_neighbors=1).fit(to).kneighbors(points)
+    dist, _ = _neighbours(n_neighbors=1).fit(to).kneighbors(points)
     return dist[:, 0]
 
 
@@ -109,7 +116,7 @@ def _route_labels(reference: Traversal, shares, revisit_m: float) -> np.ndarray:
     so a route that crosses or repeats itself does not put one street into two regions."""
     s = reference.distance_travelled()
     step = np.diff(s, prepend=0.0)
-    nbrs = NearestNeighbors(radius=max(revisit_m, 1e-6)).fit(reference.positions).radius_neighbors(
+    nbrs = _neighbours(radius=max(revisit_m, 1e-6)).fit(reference.positions).radius_neighbors(
         reference.positions, return_distance=False)
     earlier = np.full(len(s), -1)
     for i, js in enumerate(nbrs):
@@ -127,7 +134,7 @@ def _route_labels(reference: Traversal, shares, revisit_m: float) -> np.ndarray:
 def assign_regions_by_position(traversals: list[Traversal], reference: Traversal, shares, buffer_m: float) -> dict[str, np.ndarray]:
     """Regions for every image of every traversal, laid along the reference route by distance travelled."""
     ref_labels = _route_labels(reference, shares, max(buffer_m, 1.0))
-    nn = NearestNeighbors(n_neighbors=1).fit(reference.positions)
+    nn = _neighbours(n_neighbors=1).fit(reference.positions)
     points = np.concatenate([t.positions for t in traversals])
     nearest = nn.kneighbors(points, return_distance=False)[:, 0]
     labels = _apply_buffer(points, ref_labels[nearest].astype(object), buffer_m)

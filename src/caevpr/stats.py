@@ -9,7 +9,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.stats import binom
 
 RESAMPLES = 1000
 SEED = 0
@@ -110,6 +109,8 @@ class Comparison:
 def mcnemar_exact(a_correct: np.ndarray, b_correct: np.ndarray) -> tuple[int, int, float]:
     """The exact McNemar test of two methods' per-query top-1 correctness: (A-only, B-only, two-sided p).
     Only discordant queries count; under the null each is A's with probability 1/2."""
+    from scipy.stats import binom  # here: scipy.stats takes over half a second to import
+
     a, b = np.asarray(a_correct, bool), np.asarray(b_correct, bool)
     n01, n10 = int((a & ~b).sum()), int((~a & b).sum())
     n = n01 + n10
