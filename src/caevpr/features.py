@@ -206,6 +206,11 @@ class _Images(Dataset):
     def __init__(self, images: Sequence[str], image_format: str, height: int, width: int, jitter: int = 0):
         self.images, self.image_format, self.size = list(images), image_format, [height, width]
         self.jitter = jitter
+        # imported here, in the process that starts the DataLoader's workers (they inherit it), not with this
+        # module: the stages that only read stores would spend 1.5 s on it
+        from torchvision.transforms.v2 import functional as TF
+
+        self.resize = TF.resize
 
     def __len__(self) -> int:
         return len(self.images)
@@ -215,9 +220,7 @@ class _Images(Dataset):
         if self.jitter:
             rgb = color_jitter(rgb, self.jitter, i)
         if list(rgb.shape[1:]) != self.size:
-            from torchvision.transforms.v2 import functional as TF  # here: 1.5 s of imports the stages reading stores never need
-
-            rgb = TF.resize(rgb, self.size, antialias=True)
+            rgb = self.resize(rgb, self.size, antialias=True)
         return i, rgb
 
 
