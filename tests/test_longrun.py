@@ -1,5 +1,6 @@
 """caevpr.longrun: a long run's checkpoints go into the repository and come back into a fresh worktree."""
 import subprocess
+from pathlib import Path
 
 import pandas as pd
 import pytest
@@ -7,6 +8,8 @@ import torch
 import yaml
 
 from caevpr import longrun
+
+ROOT = Path(__file__).resolve().parents[1]
 
 
 def state(epoch: int) -> dict:
@@ -84,3 +87,18 @@ def test_bad_run_files_are_named(repo, capsys):
     assert "none/run.yaml not found" in capsys.readouterr().err
     with pytest.raises(longrun.LongRunError, match="longrun start"):
         longrun.save(run, root)  # no worktree yet
+
+
+@pytest.mark.parametrize("run", sorted(p.parent.name for p in (ROOT / "runs").glob("*/run.yaml")))
+def test_each_committed_long_run_makes_valid_params(run, tmp_path, monkeypatch):
+    """runs/<name>/run.yaml over its configuration gives a params.yaml that params.load accepts, with the keys
+    it sets (a key the configuration lacks, or a value params.py rejects, fails here rather than hours later)."""
+    from caevpr import params
+
+    spec = yaml.safe_load((ROOT / "runs" / run / "run.yaml").read_text())
+    (tmp_path / "params.yaml").write_text(longrun.params_of(ROOT / "runs" / run, ROOT))
+    monkeypatch.chdir(ROOT)  # the configurations' ../shared paths are relative to the repository
+    P = params.load(tmp_path / "params.yaml")
+    for key, value in spec["set"].items():
+        section, name = key.split(".")
+        assert getattr(getattr(P, section), name) == value, key
