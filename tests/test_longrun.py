@@ -52,16 +52,24 @@ def test_start_restores_and_save_brings_back(repo):
     assert progress.set_index("config")["epoch"].to_dict() == {"cae_s43": 8, "other_s44": 2}
     assert progress.set_index("config")["val_r1"].to_dict()["cae_s43"] == pytest.approx(0.5)
     assert torch.load(run / "models" / "cae_s43" / "state.pt", weights_only=True)["epoch"] == 8
-    pieces = pd.read_csv(run / "pieces.csv")
+    pieces = longrun.read_pieces(run / "pieces.csv")
     assert pieces[["config", "from_epoch", "to_epoch", "seconds"]].values.tolist() == [
         ["cae_s43", 6, 8, 30.0], ["other_s44", 1, 2, 20.0]]
     assert pieces["commit"].str.len().min() >= 7 and pieces["machine"].str.contains("threads").all()
 
-    assert len(pd.read_csv(run / "pieces.csv")) == len(longrun.save(run, root)) == 2  # nothing new: no new piece
+    assert len(longrun.read_pieces(run / "pieces.csv")) == len(longrun.save(run, root)) == 2  # nothing new: no new piece
+
+    # commits of digits only survive a save as they were written (not as numbers)
+    pieces.loc[0, "commit"], pieces.loc[1, "commit"] = "1234567", "12e4567"
+    pieces.to_csv(run / "pieces.csv", index=False)
+    torch.save(state(9), here / "state.pt")
+    longrun.save(run, root)
+    assert list(longrun.read_pieces(run / "pieces.csv")["commit"][:2]) == ["1234567", "12e4567"]
+    assert (run / "pieces.csv").read_text().splitlines()[2].split(",")[5] == "12e4567"
 
     torch.save(state(3), here / "state.pt")  # an older checkpoint in the worktree is replaced by the saved one
     longrun.start(run, root)
-    assert torch.load(here / "state.pt", weights_only=True)["epoch"] == 8
+    assert torch.load(here / "state.pt", weights_only=True)["epoch"] == 9
 
 
 def test_start_moves_worktree_to_head_and_keeps_its_lock(repo):

@@ -128,6 +128,12 @@ def start(run: str | Path, root: str | Path = ".") -> Path:
     return tree
 
 
+def read_pieces(path: Path) -> pd.DataFrame:
+    """pieces.csv with its commits and dates as text: a short hash of digits only (`1234567`, or `12e4567`, which
+    reads as a number in scientific notation) would otherwise come back as a number and be rewritten as one."""
+    return pd.read_csv(path, dtype={"commit": str, "date": str, "config": str, "machine": str})
+
+
 def save(run: str | Path, root: str | Path = ".") -> pd.DataFrame:
     """Copy each of the worktree's checkpoints that is further on than the saved one into `runs/<name>/models/`
     and add a row per CAE to pieces.csv (epochs, seconds, this machine, the worktree's commit). Returns the
@@ -137,7 +143,7 @@ def save(run: str | Path, root: str | Path = ".") -> pd.DataFrame:
     if not tree.is_dir():
         raise LongRunError(f"{tree} not found: run `python -m caevpr.longrun start {run.relative_to(root)}` first")
     pieces_file = run / "pieces.csv"
-    pieces = pd.read_csv(pieces_file) if pieces_file.is_file() else pd.DataFrame()
+    pieces = read_pieces(pieces_file) if pieces_file.is_file() else pd.DataFrame()
     commit = git_state(tree)["commit"]
     rows, progress = [], []
     for here in sorted((tree / MODELS).glob("*/")):
