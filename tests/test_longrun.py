@@ -83,6 +83,32 @@ def test_start_moves_worktree_to_head_and_keeps_its_lock(repo):
     assert (tree / "README.md").read_text() == "new\n" and (tree / "dvc.lock").read_text() == "what dvc ran here\n"
 
 
+def test_start_clears_the_default_runs_reports_but_not_its_own(repo):
+    """The committed reports (the default run's) leave the worktree, so that `caevpr.publish` sees only the
+    run's outputs; what the run wrote there, committed path or not, survives a start at the same or a new HEAD."""
+    root, run = repo
+    (root / "reports" / "metrics").mkdir(parents=True)
+    (root / "reports" / "train_default.json").write_text("default run\n")
+    (root / "reports" / "metrics" / "eval.json").write_text("default run\n")
+    subprocess.run(["git", "-C", str(root), "add", "."], check=True)
+    subprocess.run(["git", "-C", str(root), "-c", "user.name=t", "-c", "user.email=t@t", "commit", "-qm", "r"], check=True)
+    tree = longrun.start(run, root)
+    assert (tree / "README.md").exists() is False and (root / "reports" / "train_default.json").is_file()
+    assert not (tree / "reports" / "train_default.json").exists() and not (tree / "reports" / "metrics" / "eval.json").exists()
+
+    (tree / "reports" / "metrics" / "eval.json").write_text("this run\n")  # a committed path the run rewrote
+    (tree / "reports" / "metrics" / "train_alex.json").write_text("this run\n")  # one the default run lacks
+    longrun.start(run, root)  # same HEAD
+    (root / "README.md").write_text("new\n")
+    subprocess.run(["git", "-C", str(root), "add", "."], check=True)
+    subprocess.run(["git", "-C", str(root), "-c", "user.name=t", "-c", "user.email=t@t", "commit", "-qm", "y"], check=True)
+    longrun.start(run, root)  # a new HEAD: checked out by force, the run's reports put back
+    assert (tree / "README.md").read_text() == "new\n"
+    assert sorted(str(f.relative_to(tree)) for f in (tree / "reports").rglob("*.json")) == [
+        "reports/metrics/eval.json", "reports/metrics/train_alex.json"]
+    assert {f.read_text() for f in (tree / "reports").rglob("*.json")} == {"this run\n"}
+
+
 def test_bad_run_files_are_named(repo, capsys):
     root, run = repo
     (run / "run.yaml").write_text("config: configs/c.yaml\nset:\n  train.epochz: 3\n")

@@ -98,9 +98,27 @@ def _copy(files: list[Path], to: Path) -> None:
             shutil.copyfile(f, tmp)
 
 
+def _run_reports(tree: Path) -> dict[str, bytes]:
+    """The committed report files the run has rewritten in its worktree (path: content)."""
+    changed = _git(tree, "diff", "--name-only", "-z", "HEAD", "--", "reports").split("\0")
+    return {f: (tree / f).read_bytes() for f in changed if f and (tree / f).is_file()}
+
+
+def _clear_reports(tree: Path, ours: dict[str, bytes]) -> None:
+    """Remove the committed default run's reports from the worktree, all but those the run made itself (`ours`,
+    put back as they were), so that reports/ holds only this run's outputs: `caevpr.publish` refuses a file that
+    no stage of the run writes (the default run's EfficientNet-Lite training figures, say)."""
+    for f in _git(tree, "ls-files", "-z", "--", "reports").split("\0"):
+        if f in ours:
+            (tree / f).write_bytes(ours[f])
+        elif f:
+            (tree / f).unlink(missing_ok=True)
+
+
 def start(run: str | Path, root: str | Path = ".") -> Path:
-    """Make (or move to HEAD) the worktree `.runs/<name>`, write its params.yaml and put in it each saved
-    checkpoint that is further on than its own. Returns the worktree."""
+    """Make (or move to HEAD) the worktree `.runs/<name>`, clear it of the default run's committed reports,
+    write its params.yaml and put in it each saved checkpoint that is further on than its own. Returns the
+    worktree."""
     root, run = Path(root).resolve(), Path(run).resolve()
     params = params_of(run, root)
     tree = root / ".runs" / run.name
@@ -108,11 +126,16 @@ def start(run: str | Path, root: str | Path = ".") -> Path:
     if not tree.exists():
         _git(root, "worktree", "prune")
         _git(root, "worktree", "add", "--detach", str(tree), head)
+        _clear_reports(tree, {})
     elif _git(tree, "rev-parse", "HEAD") != head:
         lock = (tree / "dvc.lock").read_bytes() if (tree / "dvc.lock").is_file() else None
-        _git(tree, "checkout", "--detach", "-f", head)  # the worktree's only changes: params.yaml and dvc.lock
+        ours = _run_reports(tree)
+        _git(tree, "checkout", "--detach", "-f", head)  # the worktree's changes: params.yaml, dvc.lock, its reports
         if lock is not None:
             (tree / "dvc.lock").write_bytes(lock)  # so DVC sees what it ran there, and reruns only what changed
+        _clear_reports(tree, ours)
+    else:
+        _clear_reports(tree, _run_reports(tree))
     with atomic_write(tree / "params.yaml") as tmp:
         tmp.write_text(params)
     for name, target in ((".venv", root / ".venv"), ("../shared", root.parent / "shared")):
