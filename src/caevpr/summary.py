@@ -92,35 +92,37 @@ class Summary:
         return pd.DataFrame(rows, columns=cols)
 
 
-def paper_value(row: pd.Series, dataset: str | None) -> tuple[float, float]:
-    """The paper's (R@1, AP) for the method of `row` (report.over_seeds) on the paper's `dataset`: its raw
-    AlexNet/VGG16 row for a raw map, its OursA/OursV row for a CAE of the paper's 128-128-128 c1 configuration
-    (report.PAPER_METHODS); NaN for every other method, and where the pair is none of the paper's datasets."""
-    from .report import PAPER_METHODS, paper_table3
+def paper_value(row: pd.Series, dataset: str | None, table: pd.DataFrame) -> tuple[float, float]:
+    """The paper's (R@1, AP) for the method of `row` (report.over_seeds) on the paper's `dataset`, from its
+    Table 3 (`table`, report.paper_table3): its raw AlexNet/VGG16 row for a raw map, its OursA/OursV row for a
+    CAE of the paper's 128-128-128 c1 configuration (report.PAPER_METHODS); NaN for every other method, and
+    where the pair is none of the paper's datasets."""
+    from .report import PAPER_METHODS
 
     if dataset is None:
         return NAN, NAN
     for method, (kind, backbones, _) in PAPER_METHODS.items():
         if row["kind"] == kind and row["backbone"] in backbones and (kind != "cae" or row["shape"] == "128-128-128_c1"):
-            t = paper_table3()
-            cell = t[(t["dataset"] == dataset) & (t["method"] == method)]
+            cell = table[(table["dataset"] == dataset) & (table["method"] == method)]
             if len(cell):
                 return float(cell["R@1"].iloc[0]), float(cell["AP"].iloc[0])
     return NAN, NAN
 
 
-def _score(row: pd.Series, dataset: str | None = None) -> Score:
+def _score(row: pd.Series, dataset: str | None, table: pd.DataFrame) -> Score:
     seeds = int(row.get("seeds", 1) or 1)
     get = lambda c: float(row.get(c, NAN))  # noqa: E731
     return Score(str(row["label"]) + (f", mean of {seeds} seeds" if seeds > 1 else ""), get("R@1"),
-                 get("R@1 low"), get("R@1 high"), get("AP"), get("AP low"), get("AP high"), *paper_value(row, dataset))
+                 get("R@1 low"), get("R@1 high"), get("AP"), get("AP low"), get("AP high"), *paper_value(row, dataset, table))
 
 
 def of_run(scores: pd.DataFrame, comparisons: pd.DataFrame, verdicts: pd.DataFrame,
            landing: str = "reports/index.html", paper_datasets: dict[str, str] | None = None) -> Summary:
     """`scores`: report.over_seeds; `comparisons`: report.comparisons; `verdicts`: claims.check;
     `paper_datasets`: report.paper_datasets (this run's pair -> the paper's dataset, for the paper's values)."""
-    pairs = []
+    from .report import paper_table3
+
+    table, pairs = paper_table3(), []
     for _, cae in largest_caes(scores).iterrows():
         here = scores[scores["pair"] == cae["pair"]]
         raw = here[(here["kind"] == "raw") & (here["backbone"] == cae["backbone"])]
@@ -128,6 +130,7 @@ def of_run(scores: pd.DataFrame, comparisons: pd.DataFrame, verdicts: pd.DataFra
             if len(comparisons) else comparisons
         pca = here[here["label"].isin(rivals["B"]) & here["kind"].isin(["pca", "pca_whiten"])] if len(rivals) else here.iloc[:0]
         paper = (paper_datasets or {}).get(cae["pair"])
-        pairs.append(PairLine(str(cae["Dataset"]), _score(cae, paper), _score(raw.iloc[0], paper) if len(raw) else None,
-                              _score(pca.iloc[0], paper) if len(pca) else None))
+        pairs.append(PairLine(str(cae["Dataset"]), _score(cae, paper, table),
+                              _score(raw.iloc[0], paper, table) if len(raw) else None,
+                              _score(pca.iloc[0], paper, table) if len(pca) else None))
     return Summary(pairs, list(zip(verdicts["verdict"], verdicts["claim"])), landing)
