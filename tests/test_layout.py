@@ -117,7 +117,7 @@ def test_the_link_check_catches_a_broken_link_and_a_missing_script():
 
 def test_the_readme_is_a_front_door():
     readme = (ROOT / "README.md").read_text()
-    assert len(readme.splitlines()) <= 160
+    assert len(readme.splitlines()) <= 170  # 160 before the headline table of the published run (16 lines) came in
     for command in ("bash environment/setup.sh && . .venv/bin/activate && dvc repro",
                     "bash environment/setup.sh && . .venv/bin/activate && python -m pytest"):
         assert command in readme
@@ -137,3 +137,13 @@ def test_the_table_3_shown_in_docs_results_is_the_published_run_file():
     assert published
     for table in published:
         assert table.read_text().strip() in shown, table
+
+
+def test_the_readme_headline_is_a_published_runs_headline_table():
+    """The README's headline is docs/results/<name>/headline.md of a published run (its report stage's summary
+    table: R@1 and AP with intervals, the paper's values beside them), shown as the run wrote it."""
+    readme = (ROOT / "README.md").read_text()
+    blocks = re.findall(r"<!-- headline: (docs/results/[\w.-]+/headline\.md) -->\n(.*?)\n<!-- /headline -->", readme, re.S)
+    assert blocks, "README.md: no <!-- headline: docs/results/<name>/headline.md --> ... <!-- /headline --> block"
+    for path, shown in blocks:
+        assert shown.strip() == (ROOT / path).read_text().strip(), f"README.md's headline is not {path} as published"
