@@ -123,19 +123,16 @@ def start(run: str | Path, root: str | Path = ".") -> Path:
     params = params_of(run, root)
     tree = root / ".runs" / run.name
     head = _git(root, "rev-parse", "HEAD")
+    ours = _run_reports(tree) if tree.exists() else {}  # taken before a forced checkout can overwrite them
     if not tree.exists():
         _git(root, "worktree", "prune")
         _git(root, "worktree", "add", "--detach", str(tree), head)
-        _clear_reports(tree, {})
     elif _git(tree, "rev-parse", "HEAD") != head:
         lock = (tree / "dvc.lock").read_bytes() if (tree / "dvc.lock").is_file() else None
-        ours = _run_reports(tree)
         _git(tree, "checkout", "--detach", "-f", head)  # the worktree's changes: params.yaml, dvc.lock, its reports
         if lock is not None:
             (tree / "dvc.lock").write_bytes(lock)  # so DVC sees what it ran there, and reruns only what changed
-        _clear_reports(tree, ours)
-    else:
-        _clear_reports(tree, _run_reports(tree))
+    _clear_reports(tree, ours)
     with atomic_write(tree / "params.yaml") as tmp:
         tmp.write_text(params)
     for name, target in ((".venv", root / ".venv"), ("../shared", root.parent / "shared")):
