@@ -118,9 +118,13 @@ def test_a_stage_notebook_stopped_by_a_full_disk_ends_with_its_one_line(tmp_path
 
     nb = nbformat.v4.new_notebook(metadata={"kernelspec": {"name": "caevpr", "display_name": "caevpr", "language": "python"}})
     nb.cells = [nbformat.v4.new_code_cell("x = 1", metadata={"tags": ["parameters"]}),
+                # as every stage notebook starts (it also quiets the kernel's shutdown interrupt, which a loaded
+                # machine can otherwise log on stderr: "[IPKernelApp] ERROR | KeyboardInterrupt caught in kernel")
+                nbformat.v4.new_code_cell("from caevpr.notebook import setup\nsetup()"),
                 nbformat.v4.new_code_cell("from caevpr.io import DiskFull\n"
                                           "raise DiskFull('data/models/x: disk full: writing state.pt needed 24.5 MB, 0 B free there.')")]
     nbformat.write(nb, tmp_path / "stage.ipynb")
+    (tmp_path / "dvc.yaml").write_text("stages: {}\n")  # setup() works from the repository root
     env = dict(os.environ, PATH=f"{Path(sys.executable).parent}{os.pathsep}{os.environ['PATH']}")
     out = subprocess.run([sys.executable, "-m", "caevpr.notebook", "stage.ipynb", "--out-dir", "reports"], cwd=tmp_path,
                          env=env, capture_output=True, text=True)
