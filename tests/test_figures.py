@@ -70,6 +70,27 @@ def test_figure7_colours_each_method_by_its_family(results):
         assert np.allclose(t[1 - base > 1e-9], t[1 - base > 1e-9][0], atol=1e-6) and 0 <= t.max() <= 0.56, m["label"]
 
 
+def test_figure7_names_the_seed_where_several_caes_share_a_label(results):
+    """Three seeds of one CAE have one label in Table 3; in Figure 7's legend each curve says which seed it is."""
+    import copy
+    import dataclasses
+
+    r = results[PAIRS[0]]
+    summary = copy.deepcopy(r.summary)
+    cae = next(m for m, x in summary["methods"].items() if x["kind"] == "cae")
+    twin = cae.replace("_s43", "_s44")
+    summary["methods"][twin] = dict(summary["methods"][cae], seed=44)
+    pr = pd.concat([r.pr, r.pr[r.pr["method"] == cae].assign(method=twin)])
+    two = {PAIRS[0]: dataclasses.replace(r, summary=summary, pr=pr)}
+    raw = next(m for m, x in summary["methods"].items() if x["kind"] == "raw")
+    fig = report.figure7(two, [raw, cae, twin], "test")
+    labels = [line.get_label().split(":")[0] for line in _lines(fig.axes[0]) if line.get_linestyle() != "None"]
+    label = summary["methods"][cae]["label"]
+    assert labels == [summary["methods"][raw]["label"], f"{label} seed 43", f"{label} seed 44"]
+    one = report.figure7({PAIRS[0]: r}, [raw, cae], "test")  # a single seed keeps its plain label
+    assert label in [line.get_label().split(":")[0] for line in _lines(one.axes[0])]
+
+
 def _figures(results):
     first = results[PAIRS[0]].summary["methods"]
     methods = list(first)

@@ -261,7 +261,7 @@ def figure6(results: dict[str, PairResults], methods: list[str], title: str) -> 
 def figure7(results: dict[str, PairResults], methods: list[str], title: str) -> plt.Figure:
     """Precision-recall curves of the top-1 decisions (recall over correct decisions), the recall at 100%
     precision starred on each curve. Colours: the method's family, in shades for several members; each pair's
-    legend (with the method's AP and R@100%P there) under its own axes."""
+    legend (with the method's AP and R@100%P there, and the seed where several CAEs share a label) under its own axes."""
     fig, axes = plt.subplots(1, len(results), figsize=(4.6 * len(results), 4.0), squeeze=False, sharey=True)
     first = next(iter(results.values())).summary["methods"]
     info = {m: first[m] for m in methods if m in first}
@@ -271,6 +271,7 @@ def figure7(results: dict[str, PairResults], methods: list[str], title: str) -> 
         members.setdefault(fam[m], []).append(m)
     colour = {m: family_colour(x["kind"], x["group"], members[fam[m]].index(m), len(members[fam[m]]))
               for m, x in info.items()}
+    shared = pd.Series([x["label"] for x in info.values()]).value_counts()  # the seeds of one CAE share a label
     for ax, (name, r) in zip(axes[0], results.items()):
         for method in methods:
             d = r.pr[r.pr["method"] == method]
@@ -278,8 +279,9 @@ def figure7(results: dict[str, PairResults], methods: list[str], title: str) -> 
             if d.empty or m is None:
                 continue
             c = colour.get(method, family_colour(m["kind"], m["group"]))
+            seed = f" seed {m['seed']}" if shared.get(m["label"], 0) > 1 and m.get("seed") is not None else ""
             ax.plot(d["recall"], d["precision"], c=c, lw=1.3,
-                    label=f"{m['label']}: AP {m['AP']:.3f}, R@100%P {m['R@100%P']:.3f}")
+                    label=f"{m['label']}{seed}: AP {m['AP']:.3f}, R@100%P {m['R@100%P']:.3f}")
             ax.plot([m["R@100%P"]], [1.0], marker="*", ms=9, c=c, ls="none")
         ax.set_xlabel("recall (of correct top-1 decisions)")
         ax.set_title(f"{r.label} (star: recall at 100% precision)", fontsize=8)
