@@ -33,7 +33,8 @@ export PYTHONPATH=$dir/repo/src                 # this clone's code, whichever c
 log=$dir/repro.log
 t0=$(date +%s.%N); dvc repro >"$log" 2>&1 || { tail -20 "$log"; exit 1; }; t1=$(date +%s.%N)
 dvc repro >/dev/null 2>&1; t2=$(date +%s.%N)
-echo "# ${config:-the default pipeline} at $(git rev-parse --short HEAD) on $(PYTHONPATH="$src/bench:$PYTHONPATH" python -c 'from limits import machine; print(machine())')"
+# the machine is named by this checkout's bench/ and src/: an older --rev may lack caevpr.machine
+echo "# ${config:-the default pipeline} at $(git rev-parse --short HEAD) on $(PYTHONPATH="$src/bench:$src/src" python -c 'from limits import machine; print(machine())')"
 echo "| run | seconds | minutes |"
 echo "|---|---|---|"
 awk -v a="$t0" -v b="$t1" 'BEGIN { printf "| dvc repro (all stages) | %.0f | %.1f |\n", b - a, (b - a) / 60 }'
