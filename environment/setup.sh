@@ -26,6 +26,18 @@ if [ -x "$VENV/bin/python" ] && [ -f "$STAMP" ] && [ "$(cat "$STAMP")" = "$want"
 fi
 
 echo "environment: setting up .venv with $($PYTHON --version) (torch is large; the first run takes minutes)"
+# Disk first, for a fresh install: the pins take 6.6 GB in .venv and 7.3 GB at the peak of pip's install (measured
+# on x86_64, torch's CUDA build); pip's own "No space left on device" comes minutes in and names no folder.
+need_mb=${CAEVPR_SETUP_NEED_MB:-8000}
+"$VENV/bin/python" -c "import torch" 2>/dev/null && need_mb=0
+for dir in . "${TMPDIR:-/tmp}"; do
+  free_mb=$(df -Pm "$dir" | awk 'NR==2 {print $4}')
+  if [ "$free_mb" -lt "$need_mb" ]; then
+    echo "environment: $(cd "$dir" && pwd) has $free_mb MB free; installing the pinned environment needs about $need_mb MB" \
+         "(6.6 GB in .venv, 7.3 GB at the peak). Free some space and rerun bash environment/setup.sh" >&2
+    exit 1
+  fi
+done
 [ -x "$VENV/bin/python" ] || "$PYTHON" -m venv "$VENV"
 rm -f "$STAMP"
 quiet() { grep -v -E "is ignored: it is neither a file nor a directory" || true; }
