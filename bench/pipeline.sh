@@ -29,6 +29,8 @@ rm -rf reports/* dvc.lock                       # the committed results: make th
 if [[ -d $src/.venv ]]; then ln -s "$src/.venv" .venv; else bash environment/setup.sh; fi
 . .venv/bin/activate
 export PYTHONPATH=$dir/repo/src                 # this clone's code, whichever checkout the venv was made in
+export TORCHINDUCTOR_CACHE_DIR=$dir/inductor     # compile from cold, as a first run does (a warm cache from an
+                                                # earlier run hid ~40 s of compilation in the features stage)
 [[ -z $config ]] || python -m caevpr.config "$config"
 log=$dir/repro.log
 t0=$(date +%s.%N); dvc repro >"$log" 2>&1 || { tail -20 "$log"; exit 1; }; t1=$(date +%s.%N)
