@@ -131,7 +131,6 @@ def test_the_readme_is_a_front_door():
         assert first.strip(), f"docs/{page} starts with what it answers"
 
 
-
 def test_setup_refuses_a_disk_without_room_for_the_environment_and_names_the_folder(tmp_path):
     """A fresh install needs ~7.3 GB at pip's peak; on a disk without it setup.sh stops before pip starts, with one
     line naming the folder, what it has and what it needs, and makes no .venv."""
@@ -143,6 +142,7 @@ def test_setup_refuses_a_disk_without_room_for_the_environment_and_names_the_fol
     assert run.returncode == 1, run.stdout + run.stderr
     assert f"{tmp_path} has " in run.stderr and "MB free" in run.stderr and "needs about 1000000000 MB" in run.stderr
     assert not (tmp_path / ".venv").exists()
+
 
 def test_the_table_3_shown_in_docs_results_is_the_published_run_file():
     """docs/results.md shows each published run's Table 3 inline; it must be docs/results/<name>/table3_results.md
