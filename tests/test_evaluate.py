@@ -62,6 +62,33 @@ def test_gram_pca_matches_scikit_learn_pca(tmp_path):
     np.testing.assert_array_equal(BL.PCAModel.load(tmp_path / "q.npz").components, pca.components)
 
 
+def test_the_regularised_whitening_is_scikit_learns_oas_shrinkage_of_the_pca_codes(tmp_path):
+    """pca_whiten_reg divides each PCA code by the OAS-shrunk standard deviation: the shrinkage is the one
+    sklearn.covariance.oas computes on the training maps' PCA codes, and at full rank it stays finite where the
+    plain whitening's smallest eigenvalues are tiny."""
+    from sklearn.covariance import oas
+
+    split, stores = _world(tmp_path)
+    maps = T.region_set(split, stores, "train")
+    pca = BL.fit_pca(maps, 500)  # full rank: N - 1 components
+    assert pca.samples == len(maps)
+    x = maps.read(np.arange(len(maps))).numpy()
+    codes = (BL._flat_normalised(x) - pca.mean) @ pca.components.T
+    shrunk_cov, shrinkage = oas(codes)
+    assert BL.oas_shrinkage(pca.explained_variance, pca.samples) == pytest.approx(shrinkage, rel=1e-4)
+    # the codes' covariance is diagonal (PCA), so OAS's estimate is too, with the shrunk variances on it
+    np.testing.assert_allclose(np.diag(shrunk_cov) * len(maps) / (len(maps) - 1), pca.shrunk_variance(), rtol=1e-3)
+    z = pca.project(x, whiten=True, shrunk=True)
+    want = codes / np.sqrt(pca.shrunk_variance() + 1e-9)
+    np.testing.assert_allclose(z, want / np.linalg.norm(want, axis=1, keepdims=True), atol=1e-5)
+    ratio = pca.explained_variance.max() / pca.explained_variance.min()
+    assert pca.shrunk_variance().max() / pca.shrunk_variance().min() < ratio  # the weights of the smallest components are bounded
+    pca.save(tmp_path / "r.npz")
+    assert BL.PCAModel.load(tmp_path / "r.npz").samples == len(maps)
+    with pytest.raises(ValueError, match="refit it"):
+        BL.PCAModel(pca.mean, pca.components, pca.explained_variance).project(x, whiten=True, shrunk=True)
+
+
 def test_randomized_eigen_solver_finds_the_top_eigenpairs():
     rng = np.random.default_rng(0)
     basis = np.linalg.qr(rng.normal(size=(300, 300)))[0]
@@ -80,15 +107,23 @@ def test_evaluation_and_report_from_saved_results(tmp_path):
     ctx.pcas[("synthetic", 4)] = BL.fit_pca(T.region_set(split, stores, "train"), 4)
     ctx.caes[CFG.name] = T.load_model(tmp_path / "model" / T.LAST, stores["day"].shape[1:])
     methods = [MT.Method("raw", "synthetic", 8 * 16 * 12), MT.Method("gem", "synthetic", 8),
-               MT.Method("pca_whiten", "synthetic", 4, config="4"), MT.Method("cae", "synthetic", 4, config=CFG.name)]
+               MT.Method("pca_whiten", "synthetic", 4, config="4"), MT.Method("pca_whiten_reg", "synthetic", 4, config="4"),
+               MT.Method("cae", "synthetic", 4, config=CFG.name)]
     results = [E.evaluate_method(m, ctx, pair, (1, 5, 10), keep=3, bins=20) for m in methods]
     raw = results[0]
     assert raw.recall[1] > 0.9  # the synthetic places are easy for the raw map
     assert raw.distances.true_counts.sum() == sum(len(p) for p in pair.positives)
     assert raw.distances.true_counts.sum() + raw.distances.false_counts.sum() == pair.n_queries * len(pair.database)
     missing = [MT.Method("netvlad", "vgg16", 4096, missing="a checkpoint")]
+    plan = E.block_plan(results, pair)
+    assert plan.window == 3 and plan.block >= 3  # frames +-1: three correct database images per query
+    E.add_intervals(results, plan, (1, 5, 10))
+    val_pair = split.validation_pair("day", "night")
+    assert val_pair.region == "val" and split.validation_pair("night", "day") is None
+    validation = E.validate(methods, ctx, val_pair, (1, 5, 10))
+    assert set(validation) == {m.name for m in methods} and all(0 <= v["AP"] <= 1 for v in validation.values())
     E.write_results(pair, results, missing, tmp_path / "eval" / pair.name, tmp_path / "plots" / pair.name,
-                    tmp_path / "metrics.json")
+                    tmp_path / "metrics.json", plan=plan, validation=validation, validation_pair=val_pair)
     pr = pd.read_csv(tmp_path / "plots" / pair.name / E.PR_FILE)  # one file, every method: one chart in dvc plots
     assert list(dict.fromkeys(pr["method"])) == [r.method.curve_label for r in results]
     assert (pr.loc[pr["name"] == "raw synthetic", "precision"].to_numpy() == pytest.approx(raw.pr.precision, abs=1e-5))
@@ -102,10 +137,14 @@ def test_evaluation_and_report_from_saved_results(tmp_path):
         assert {"R@1 low", "R@1 high", "AP low", "AP high"} <= set(flat[r.method.name])
 
     loaded = RP.load(tmp_path / "eval", tmp_path / "plots", [pair.name])
+    assert loaded[pair.name].plan == plan and loaded[pair.name].validation["methods"] == validation
+    for r in results:  # the paired tests read every top-1 similarity exactly as float32 computed it
+        correct, sim = RP.top1(loaded[pair.name], r.method.name)
+        assert (correct == r.top1_correct).all() and (sim.astype(np.float32) == r.top1_similarity).all()
     assert loaded[pair.name].distances.groupby("method")["true"].sum()["raw synthetic"] == raw.distances.true_counts.sum()
     t3, t3_md = RP.table3(loaded)
     bounds = [f"{c} {b}" for c in ("AP", "R@1", "R@5", "R@10") for b in ("low", "high")]
-    assert list(t3.columns) == ["Dataset", "Method", "AP", "R@1", "R@5", "R@10", *bounds, "note"] and len(t3) == 5
+    assert list(t3.columns) == ["Dataset", "Method", "AP", "R@1", "R@5", "R@10", *bounds, "note"] and len(t3) == 6
     assert list(t3_md.columns) == ["Dataset", "Method", "AP", "R@1", "R@5", "R@10", "note"]
     iv = raw.intervals["R@1"]
     assert t3_md["R@1"].iloc[0].replace("*", "") == f"{iv.value:.3f} [{iv.low:.3f}, {iv.high:.3f}]"
@@ -118,7 +157,7 @@ def test_evaluation_and_report_from_saved_results(tmp_path):
     matplotlib.use("Agg", force=True)  # tests only: notebooks keep their inline backend
     fig5 = RP.figure5(loaded, "t")
     bars = [c for c in fig5.axes[0].containers if type(c).__name__ == "ErrorbarContainer"]
-    assert len(bars) == 2  # the CAE's and the PCA-whitening's AP over their dimensions, with 95% intervals
+    assert len(bars) == 3  # the CAE's and the two PCA-whitenings' AP over their dimensions, with 95% intervals
     for fig in (fig5, RP.figure6(loaded, [m.name for m in methods], "t"),
                 RP.figure7(loaded, [m.name for m in methods], "t")):
         assert fig.axes

@@ -72,31 +72,143 @@ def test_a_clearly_better_method_is_significant_and_a_copy_is_not():
         stats.compare(good[0][:10], good[1][:10], *bad)
 
 
-def test_the_reports_comparisons_read_the_saved_top1_decisions():
+def _pair_results(n: int = 80, seed: int = 5):
+    """A pair's saved results with a CAE, its raw map and three PCA variants (per-query top-1 decisions at full
+    precision), and validation results in which the 4-d PCA-whitening is the best of the PCA family."""
     import pandas as pd
 
     from caevpr import report
 
-    rng = np.random.default_rng(5)
-    n = 80
-    rows = []
+    rng = np.random.default_rng(seed)
     truth = rng.random(n)
-    for method, correct, sim in (("cae b 4-4-4_c1", truth > 0.1, truth), ("raw b", truth > 0.7, rng.random(n)),
-                                 ("pca_whiten b 4", truth > 0.5, rng.random(n))):
-        for q in range(n):
-            rows += [{"method": method, "query": f"q{q}", "rank": 1, "database": "d", "similarity": sim[q], "correct": correct[q]},
-                     {"method": method, "query": f"q{q}", "rank": 2, "database": "e", "similarity": -1.0, "correct": False}]
-    summary = {"label": "dbA vs. qB", "queries": n, "methods": {  # what evaluate.MethodResult.summary saves
-        "cae b 4-4-4_c1": _saved("cae", "b", "OursE 4-4-4 c1 (4-d)", AP=0.9, dim=4, seed=43),
+    decisions = {"cae b 4-4-4_c1_s43": (truth > 0.1, truth), "raw b": (truth > 0.7, rng.random(n)),
+                 "pca_whiten b 4": (truth > 0.5, rng.random(n)), "pca b 4": (truth > 0.6, rng.random(n)),
+                 "pca b 8": (truth > 0.3, rng.random(n))}
+    per_query = pd.concat([pd.DataFrame({"method": m, "query": np.arange(n), "rank": np.where(c, 1, 0),
+                                         "top1_correct": c.astype(int), "top1_similarity": sim})
+                           for m, (c, sim) in decisions.items()])
+    summary = {"label": "dbA vs. qB", "queries": n, "bootstrap": {"block": 4, "window": 3, "estimated": 2.5, "resamples": 1000, "seed": 0}, "methods": {
+        "cae b 4-4-4_c1_s43": _saved("cae", "b", "OursE 4-4-4 c1 (4-d)", group="cae b 4-4-4_c1", AP=0.9, dim=4, seed=43),
         "raw b": _saved("raw", "b", "b raw", AP=0.3, dim=100),
         "pca_whiten b 4": _saved("pca_whiten", "b", "b PCA-whitened (4-d)", AP=0.5, dim=4),
+        "pca b 4": _saved("pca", "b", "b PCA (4-d)", AP=0.4, dim=4),
         "pca b 8": _saved("pca", "b", "b PCA (8-d)", AP=0.95, dim=8)}}  # better, but not of the CAE's size
-    r = report.PairResults("a__b", summary, pd.DataFrame(), pd.DataFrame(), pd.DataFrame(rows))
+    retrievals = pd.DataFrame({"method": per_query["method"], "query": per_query["query"], "rank": 1, "database": "d",
+                               "similarity": per_query["top1_similarity"], "correct": per_query["top1_correct"].astype(bool)})
+    r = report.PairResults("a__b", summary, pd.DataFrame(), pd.DataFrame(), retrievals, per_query)
+    validation = {"pair": "a__b", "queries": 40, "methods": {m: {"R@1": 0.5, "AP": ap} for m, ap in (
+        ("cae b 4-4-4_c1_s43", 0.9), ("raw b", 0.3), ("pca_whiten b 4", 0.6), ("pca b 4", 0.5), ("pca b 8", 0.99))}}
+    return r, decisions, truth, validation
+
+
+def test_the_reports_comparisons_read_the_saved_top1_decisions_on_the_pairs_blocks():
+    from caevpr import report
+
+    r, decisions, truth, validation = _pair_results()
+    r.validation = validation
     t = report.comparisons({"a__b": r})
     assert list(t["B"]) == ["b raw", "b PCA-whitened (4-d)"]
+    assert t["compared"].iloc[1].startswith("PCA rival (b PCA-whitened (4-d): the highest validation AP (0.600)")
     raw = t.iloc[0]
     assert raw["A right, B wrong"] == ((truth > 0.1) & ~(truth > 0.7)).sum() and raw["B right, A wrong"] == 0
-    assert raw["R@1 McNemar p"] < 1e-6 and raw["AP diff low"] > 0 and raw["seed"] == 43
+    assert raw["R@1(A) - R@1(B)"] == pytest.approx((truth > 0.1).mean() - (truth > 0.7).mean())
+    assert raw["R@1 diff low"] > 0 and raw["R@1 p"] < 0.01 and raw["AP diff low"] > 0 and raw["seed"] == 43
+    assert raw["bootstrap block"] == 4  # the block plan the evaluation saved
+    # the paired differences are drawn on the pair's blocks: stats.compare on the same index matrix
+    c = stats.compare(*decisions["cae b 4-4-4_c1_s43"], *decisions["raw b"], idx=stats.resample_indices(80, block=4))
+    assert (raw["AP diff low"], raw["AP diff high"]) == pytest.approx((c.ap_difference.low, c.ap_difference.high))
+    # results saved without validation queries: no rival is chosen for them (never on the test queries)
+    r.validation = None
+    assert list(report.comparisons({"a__b": r})["B"]) == ["b raw"]
+
+
+def test_no_rival_or_best_moves_when_only_the_test_queries_change():
+    """The PCA rival is the validation queries' choice: making another member the best on the test queries (its
+    saved AP and every test decision) changes neither the rival nor the summary's rival line. (On the code before
+    issue 43, which took the member with the highest test AP, the rival moved to the PCA (4-d) here.)"""
+    from caevpr import report, summary
+
+    r, decisions, truth, validation = _pair_results()
+    r.validation = validation  # set, not passed: the code before issue 43 ignored it
+    before = report.comparisons({"a__b": r})
+    # the test queries now favour the plain PCA (4-d): perfect decisions and the highest saved test AP
+    pq, ret = r.first_correct, r.retrievals
+    pq.loc[pq["method"] == "pca b 4", ["rank", "top1_correct"]] = 1
+    ret.loc[ret["method"] == "pca b 4", "correct"] = True
+    r.summary["methods"]["pca b 4"]["AP"] = 0.99
+    after = report.comparisons({"a__b": r})
+    assert list(after["B"]) == list(before["B"]) == ["b raw", "b PCA-whitened (4-d)"]
+    ranked = report.over_seeds({"a__b": r})
+    verdicts = pd_frame(verdict=["holds"], claim=["c"])
+    line = summary.of_run(ranked, after, verdicts).pairs[0]
+    assert line.pca.label == "b PCA-whitened (4-d), chosen on validation"
+
+
+def pd_frame(**cols):
+    import pandas as pd
+
+    return pd.DataFrame(cols)
+
+
+def _chain(rng, n: int, rate: float, stay: float) -> np.ndarray:
+    """Per-query successes of a two-state Markov chain: each query keeps its predecessor's outcome with
+    probability `stay`, else draws afresh (success with probability `rate`): the stationary rate is `rate`,
+    and runs of successes and failures last about 1 / (1 - stay) queries, as along a route."""
+    fresh, keep = rng.random(n) < rate, rng.random(n) < stay
+    x = np.empty(n, bool)
+    x[0] = fresh[0]
+    for i in range(1, n):
+        x[i] = x[i - 1] if keep[i] else fresh[i]
+    return x
+
+
+def test_the_block_bootstrap_covers_the_rate_of_correlated_queries_where_the_independent_one_does_not():
+    """200 synthetic journeys of 1420 queries (Nordland's test count) with correlated successes at a known rate of
+    0.4: the block bootstrap's 95% interval (the block length by stats.block_length, as the evaluation sets it)
+    covers 0.4 in 90-99% of them, the independent bootstrap's in far fewer."""
+    rng = np.random.default_rng(0)
+    trials, rate, covered = 200, 0.4, {"block": 0, "independent": 0}
+    blocks = []
+    for k in range(trials):
+        x = _chain(rng, 1420, rate, stay=0.9)
+        plan = stats.block_length([x], window=5)
+        blocks.append(plan.block)
+        covered["block"] += rate in stats.mean_interval(x, idx=stats.resample_indices(len(x), seed=k, block=plan.block))
+        covered["independent"] += rate in stats.mean_interval(x, idx=stats.resample_indices(len(x), seed=k))
+    share = {k: v / trials for k, v in covered.items()}
+    print(f"coverage of the 95% intervals over {trials} trials: {share}; median block {np.median(blocks):.0f} queries")
+    assert 0.90 <= share["block"] <= 0.99
+    assert share["independent"] < 0.6
+
+
+def test_the_block_length_is_never_shorter_than_the_ground_truth_window_nor_longer_than_half_the_queries():
+    rng = np.random.default_rng(1)
+    independent = rng.random(500) < 0.5
+    assert stats.block_length([independent], window=5).block == 5  # no dependence: the window sets it
+    runs = np.repeat(rng.random(50) < 0.5, 10)  # runs of 10 queries
+    plan = stats.block_length([independent, runs], window=5)
+    assert plan.block > 5 and plan.block == int(np.ceil(plan.estimated))  # the most dependent method sets it
+    assert stats.block_length([np.repeat([True, False], 50)], window=5).block <= 50
+    assert stats.block_length([np.ones(100, bool)], window=3).block == 3  # a constant series: the window
+    idx = stats.resample_indices(100, resamples=50, block=10)
+    starts = idx[:, ::10]  # every block is 10 consecutive queries, wrapping round the end
+    assert ((idx.reshape(50, 10, 10) - starts[:, :, None]) % 100 == np.arange(10)).all()
+    assert stats.BlockPlan.of_dict(plan.as_dict()) == plan and stats.BlockPlan.of_dict(None).block == 1
+
+
+def test_a_mean_over_seeds_resamples_the_seeds_too():
+    """Two seeds that disagree on every query: resampling the queries alone sees a constant mean of 0.5 (a
+    zero-width interval); resampling the seeds too (two levels) gives the interval their disagreement earns."""
+    n = 300
+    a = np.arange(n) % 2 == 0
+    per_query = np.stack([a, ~a])
+    idx = stats.resample_indices(n, block=1)
+    queries_only = stats.seed_mean_interval(per_query, idx=idx)
+    assert queries_only.value == 0.5 and queries_only.high - queries_only.low < 0.15
+    two = stats.seed_mean_interval(np.stack([np.ones(n, bool), np.zeros(n, bool)]), idx=idx, draws=stats.seed_draws(2))
+    assert two.value == 0.5 and (two.low, two.high) == (0.0, 1.0)  # seed draws of (0, 0) and (1, 1) happen
+    same = stats.seed_mean_interval(np.stack([a, a]), idx=idx, draws=stats.seed_draws(2))
+    assert same == stats.mean_interval(a, idx=idx)  # identical seeds: the single seed's interval
 
 
 def test_paper_vs_run_says_whether_the_papers_value_lies_in_the_runs_interval():
@@ -143,7 +255,7 @@ def test_the_headline_gives_the_cae_raw_map_and_pca_rival_with_ap_and_the_papers
     cae, raw, pca = s.pairs[0].cae, s.pairs[0].raw, s.pairs[0].pca
     assert (cae.paper_r1, cae.paper_ap) == (0.962, 0.984)  # OursA (4096d) on Nordland, paper_table3.csv
     assert (raw.paper_r1, raw.paper_ap) == (0.910, 0.956)  # AlexNet
-    assert pd.isna(pca.paper_r1) and pca.label == "alexnet_caffenet PCA-whitened (4096-d)"
+    assert pd.isna(pca.paper_r1) and pca.label == "alexnet_caffenet PCA-whitened (4096-d), chosen on validation"
     assert s.lines()[2].split() == ["OursA", "128-128-128", "c1", "(4096-d)", "R@1", "0.550", "[0.530,", "0.570]",
                                     "AP", "0.600", "[0.570,", "0.630]", "(paper:", "R@1", "0.962,", "AP", "0.984)"]
     t = s.table()
@@ -160,6 +272,14 @@ def _scores(rows):
     return pd.DataFrame([dict(zip(cols, r)) for r in rows])
 
 
+def _comparison(a, b, compared, r1, r1_p, ap, ap_p, low=None, seed=43, dataset="dbA vs. qB"):
+    """A row of report.comparisons: A against B, the paired bootstrap's R@1 and AP differences."""
+    low = ap - 0.05 if low is None else low
+    return {"Dataset": dataset, "A": a, "seed": seed, "B": b, "compared": compared, "R@1(A) - R@1(B)": r1,
+            "R@1 diff low": r1 - 0.05, "R@1 diff high": r1 + 0.05, "R@1 p": r1_p, "AP(A) - AP(B)": ap,
+            "AP diff low": low, "AP diff high": ap + 0.05, "AP p": ap_p}
+
+
 def test_the_claims_table_gives_each_claim_a_verdict_from_the_saved_results():
     import pandas as pd
 
@@ -170,22 +290,58 @@ def test_the_claims_table_gives_each_claim_a_verdict_from_the_saved_results():
         ("a", "cae b 8-8-16_c1", "OursE 8-8-16 c1 (1024-d)", 1024, 0.58, 0.50, 0.50, 0.20, 0.30),
         ("a", "cae b 8-8-64_c1", "OursE 8-8-64 c1 (4096-d)", 4096, 0.60, 0.55, 0.52, 0.25, 0.32),
     ])
-    comps = pd.DataFrame([{"Dataset": "dbA vs. qB", "A": "OursE 8-8-64 c1 (4096-d)", "B": "b raw", "A right, B wrong": 40,
-                           "B right, A wrong": 5, "R@1 McNemar p": 1e-6, "AP(A) - AP(B)": 0.2, "AP p": 0.001}])
+    comps = pd.DataFrame([_comparison("OursE 8-8-64 c1 (4096-d)", "b raw", "raw map", 0.2, 1e-3, 0.2, 0.001),
+                          _comparison("OursE 8-8-16 c1 (1024-d)", "OursE 8-8-64 c1 (4096-d)", "1024-d against 4096-d",
+                                      -0.02, 0.4, -0.005, 0.6, low=-0.015)])
     t = claims.check(scores, comps, claims.stand_in(["b"], {})).set_index("claim")
     v = t["verdict"]
     assert v["The CAE beats its backbone's raw conv5 map in R@1 and AP on every pair"] == "holds"
     assert v["The CAE beats NetVLAD on most pairs"] == "cannot be tested here"
-    assert v["A 1024-d CAE is nearly as good as the 4096-d one (Figure 5)"] == "holds"  # 0.58 >= 0.55
+    nearly = "A 1024-d CAE is nearly as good as the 4096-d one (Figure 5)"
+    assert v[nearly] == "holds"  # the paired AP difference's interval lies above -0.02
+    assert "AP(1024-d) - AP(4096-d) -0.005 [-0.015, +0.045]" in t.loc[nearly, "evidence"]
     assert v["The c1 encoder beats c2 (Table 2)"] == "cannot be tested here"
     assert v["The CAE has a higher recall at 100% precision than the baselines (Figure 7)"] == "holds"
     assert v["True and false matches are further apart in L2 distance than with the raw map (Figure 6)"] == "holds"
     assert t["evidence"].str.contains("stand-in backbone b").all()
+    # the margin is stated, not the 4096-d CAE's own interval: a lower bound below -0.02 does not hold
+    comps.loc[1, "AP diff low"] = -0.03
+    assert claims.check(scores, comps).set_index("claim").loc[nearly, "verdict"] == "does not hold"
     # not significant, then worse
-    comps.loc[0, ["R@1 McNemar p", "AP p"]] = 0.3
+    comps.loc[0, ["R@1 p", "AP p"]] = 0.3
     assert claims.check(scores, comps).iloc[0]["verdict"] == "not significant at 0.05"
-    comps.loc[0, ["A right, B wrong", "B right, A wrong", "AP(A) - AP(B)"]] = [5, 40, -0.2]
+    comps.loc[0, ["R@1(A) - R@1(B)", "AP(A) - AP(B)"]] = [-0.2, -0.2]
     assert claims.check(scores, comps).iloc[0]["verdict"] == "does not hold"
+
+
+def test_c1_against_c2_is_a_paired_test_on_the_ablation_pair():
+    """report.comparisons pairs the headline c1 CAE with the c2 one of the same d1, d2 and seed on the ablation
+    pair only, and the 1024-d c1 CAE with the 4096-d one on every pair; the claim reads the paired R@1 test."""
+    import pandas as pd
+
+    from caevpr import claims, report
+
+    rng = np.random.default_rng(7)
+    n = 120
+    truth = rng.random(n)
+    decisions = {"cae b 8-8-64_c1_s43": truth > 0.2, "cae b 8-8-16_c1_s43": truth > 0.25, "cae b 8-8-12_c2_s43": truth > 0.6,
+                 "cae b 8-8-12_c2_s44": truth > 0.6}
+    methods = {m: _saved("cae", "b", f"OursE {m.split(' ')[2][:-4].replace('_', ' ')} ({d}-d)", group=m.rsplit("_s", 1)[0],
+                         seed=int(m[-2:]), dim=d, AP=0.5, **{"R@1": 0.5, "R@100%P": 0.1, "distance gap": 0.1})
+               for m, d in zip(decisions, (4096, 1024, 8448, 8448))}
+    per_query = pd.concat([pd.DataFrame({"method": m, "query": np.arange(n), "rank": c.astype(int), "top1_correct": c.astype(int),
+                                         "top1_similarity": truth}) for m, c in decisions.items()])
+    results = {p: report.PairResults(p, {"label": p, "queries": n, "methods": methods}, pd.DataFrame(), pd.DataFrame(),
+                                     pd.DataFrame(), per_query) for p in ("abl", "other")}
+    t = report.comparisons(results, ablation_pair="abl")
+    pairs = set(zip(t["Dataset"], t["A"], t["B"], t["compared"]))
+    assert pairs == {("abl", "OursE 8-8-64 c1 (4096-d)", "OursE 8-8-12 c2 (8448-d)", "c1 against c2"),
+                     ("abl", "OursE 8-8-16 c1 (1024-d)", "OursE 8-8-64 c1 (4096-d)", "1024-d against 4096-d"),
+                     ("other", "OursE 8-8-16 c1 (1024-d)", "OursE 8-8-64 c1 (4096-d)", "1024-d against 4096-d")}
+    scores = report.over_seeds(results)
+    v = claims.check(scores, t).set_index("claim")
+    assert v.loc["The c1 encoder beats c2 (Table 2)", "verdict"] == "holds"
+    assert "abl seed 43: OursE 8-8-64 c1 (4096-d) against OursE 8-8-12 c2 (8448-d): R@1 +0.4" in v.loc["The c1 encoder beats c2 (Table 2)", "evidence"]
 
 
 def test_the_claims_judge_the_paper_encoder_not_a_larger_c2_ablation():
@@ -203,15 +359,16 @@ def test_the_claims_judge_the_paper_encoder_not_a_larger_c2_ablation():
     assert list(claims.largest_caes(scores)["label"]) == ["OursA 8-8-64 c1 (4096-d)"]
     v = claims.check(scores, pd.DataFrame(columns=["A", "B"])).set_index("claim")["verdict"]
     assert v["True and false matches are further apart in L2 distance than with the raw map (Figure 6)"] == "holds"
-    assert v["The c1 encoder beats c2 (Table 2)"] == "holds"
+    assert v["The c1 encoder beats c2 (Table 2)"] == "cannot be tested here"  # no paired c1-c2 comparison given
     caes = [methods.Method("cae", "b", 4096, "b_8-8-64_c1_s43"), methods.Method("cae", "b", 8448, "b_8-8-12_c2_s43")]
     assert methods.headline(caes).shape == "8-8-64_c1" and methods.headline(caes[1:]).shape == "8-8-12_c2"
     assert methods.headline([]) is None
 
 
 def test_a_mean_over_seeds_has_the_seeds_range_and_the_interval_of_the_mean():
-    """Two seeds of one CAE become one row: the mean, the range over seeds, and the bootstrap interval of the
-    mean (queries resampled alike for both seeds); identical seeds give the single seed's interval."""
+    """Two seeds of one CAE become one row: the mean, the range over seeds, and the two-level bootstrap interval of
+    the mean (seeds drawn with replacement, queries resampled alike for the seeds drawn); identical seeds give the
+    single seed's interval."""
     import pandas as pd
 
     from caevpr import report, stats
@@ -235,8 +392,11 @@ def test_a_mean_over_seeds_has_the_seeds_range_and_the_interval_of_the_mean():
     assert row["method"] == "cae b 4-4-4_c1" and row["seeds"] == 2
     r1 = [(ranks[k] == 1).mean() for k in ranks]
     assert row["R@1"] == pytest.approx(np.mean(r1)) and (row["R@1 min"], row["R@1 max"]) == (min(r1), max(r1))
-    want = stats.mean_interval(np.mean([ranks[k] == 1 for k in ranks], axis=0))
+    hits = np.stack([ranks[k] == 1 for k in ranks])
+    want = stats.seed_mean_interval(hits, idx=stats.resample_indices(n), draws=stats.seed_draws(2))  # two levels
     assert (row["R@1 low"], row["R@1 high"]) == pytest.approx((want.low, want.high))
+    queries_only = stats.mean_interval(hits.mean(axis=0))
+    assert want.high - want.low > queries_only.high - queries_only.low  # the seeds' spread is inside the interval
     assert row["AP low"] <= row["AP"] <= row["AP high"] and 0 < row["AP high"] - row["AP low"] < 0.3
     same = stats.seed_mean_ap_interval(np.stack([ranks[43] == 1] * 2), np.stack([sim[43]] * 2))
     assert same == stats.ap_interval(ranks[43] == 1, sim[43])

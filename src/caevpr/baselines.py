@@ -1,8 +1,9 @@
 """The descriptors the CAE is compared with, computed from the same cached backbone maps.
 
 `raw`: the whole map flattened and L2-normalised (the paper's AlexNet/VGG16 rows); `gem`, `max`, `avg`:
-global pooling of the map over H x W (C-d); `pca` / `pca_whiten`: the raw map projected onto principal
-components fitted on training-region maps only (an exact PCA through the N x N Gram matrix of the N training
+global pooling of the map over H x W (C-d); `pca` / `pca_whiten` / `pca_whiten_reg`: the raw map projected onto
+principal components fitted on training-region maps only (whitened by the sample eigenvalues, or by eigenvalues
+shrunk towards their mean: `oas_shrinkage`) (an exact PCA through the N x N Gram matrix of the N training
 maps, streamed a block of columns at a time, so memory is bounded by N, not by the maps' dimension);
 `rp`: a Gaussian random projection; `netvlad`: available only with a Pitts30k NetVLAD checkpoint.
 """
@@ -27,6 +28,7 @@ from .progress import note, progress
 from .retrieval import l2_normalise
 
 POOLINGS = ("gem", "max", "avg")
+PCA_KINDS = ("pca", "pca_whiten", "pca_whiten_reg")  # plain, whitened, whitened with OAS-shrunk eigenvalues
 
 
 def pool(maps: np.ndarray, how: str, p: float = 3.0) -> np.ndarray:
@@ -48,35 +50,60 @@ def _flat_normalised(maps: np.ndarray) -> np.ndarray:
     return l2_normalise(np.asarray(maps).reshape(len(maps), -1))
 
 
+def oas_shrinkage(eigenvalues: np.ndarray, samples: int) -> float:
+    """The Oracle Approximating Shrinkage coefficient (Chen, Wiesel, Eldar & Hero, IEEE TSP 2010) of the covariance
+    of `samples` vectors whose sample covariance has these eigenvalues, as scikit-learn's `sklearn.covariance.oas`
+    computes it: the estimate (1 - s) S + s mu I (mu: the mean eigenvalue) that minimises the expected squared
+    error under a Gaussian model, with nothing to tune. Here S is the covariance of the PCA codes, so it is
+    diagonal and the shrinkage needs only its eigenvalues."""
+    lam = np.asarray(eigenvalues, dtype=np.float64)
+    p = len(lam)
+    mu = lam.sum() / p
+    alpha = (lam ** 2).sum() / p ** 2  # mean of the squared entries of the (diagonal) covariance
+    den = (samples + 1) * (alpha - mu ** 2 / p)
+    return 1.0 if den == 0 else float(min((alpha + mu ** 2) / den, 1.0))
+
+
 @dataclass(frozen=True)
 class PCAModel:
-    """Principal components of L2-normalised raw maps (fitted on training maps), applied with or without
-    whitening; projections are L2-normalised again."""
+    """Principal components of L2-normalised raw maps (fitted on `samples` training maps), applied without
+    whitening, with it (each component divided by its standard deviation), or with the regularised whitening
+    (`shrunk=True`: by the OAS-shrunk standard deviations, `oas_shrinkage`); projections are L2-normalised
+    again. Plain whitening at full rank divides by the smallest sample eigenvalues, noise of N maps in a
+    272,384-d space, and collapses (Nordland R@1 0.028); shrinking them towards their mean bounds their weight."""
 
     mean: np.ndarray  # (D,)
     components: np.ndarray  # (k, D)
     explained_variance: np.ndarray  # (k,)
+    samples: int = 0  # training maps fitted on (0: not saved, in files written before the regularised whitening)
 
     @property
     def dim(self) -> int:
         return len(self.components)
 
-    def project(self, maps: np.ndarray, whiten: bool) -> np.ndarray:
+    def shrunk_variance(self) -> np.ndarray:
+        if self.samples < 2:
+            raise ValueError("this PCA file was written without its number of training maps; refit it (dvc repro baselines)")
+        s = oas_shrinkage(self.explained_variance, self.samples)
+        return (1 - s) * self.explained_variance + s * self.explained_variance.mean()
+
+    def project(self, maps: np.ndarray, whiten: bool, shrunk: bool = False) -> np.ndarray:
         z = (_flat_normalised(maps) - self.mean) @ self.components.T
         if whiten:
-            z = z / np.sqrt(self.explained_variance + 1e-9)
+            z = z / np.sqrt((self.shrunk_variance() if shrunk else self.explained_variance) + 1e-9)
         return l2_normalise(z)
 
     def save(self, path: str | Path) -> None:
-        _save_npz(path, self.mean, self.explained_variance, iter([self.components.T]), self.components.T.shape)
+        _save_npz(path, self.mean, self.explained_variance, iter([self.components.T]), self.components.T.shape, self.samples)
 
     @classmethod
     def load(cls, path: str | Path) -> "PCAModel":
         with np.load(path) as z:
+            samples = int(z["samples"]) if "samples" in z else 0
             if "components" in z:  # written before the components were streamed
-                return cls(z["mean"], z["components"], z["explained_variance"])
+                return cls(z["mean"], z["components"], z["explained_variance"], samples)
             mean, explained_variance = z["mean"], z["explained_variance"]
-        return cls(mean, _mapped_member(path, "components_t.npy").T, explained_variance)
+        return cls(mean, _mapped_member(path, "components_t.npy").T, explained_variance, samples)
 
 
 def _mapped_member(path, name: str) -> np.ndarray:
@@ -94,7 +121,8 @@ def _mapped_member(path, name: str) -> np.ndarray:
     return np.memmap(path, dtype=dtype, mode="r", shape=shape, offset=offset, order="F" if fortran else "C")
 
 
-def _save_npz(path, mean: np.ndarray, explained_variance: np.ndarray, components_t: Iterator[np.ndarray], shape) -> None:
+def _save_npz(path, mean: np.ndarray, explained_variance: np.ndarray, components_t: Iterator[np.ndarray], shape,
+              samples: int = 0) -> None:
     """Write a PCA as an .npz (what np.load reads) whose (D, k) `components_t` is streamed in from row blocks, so
     that the whole matrix (10 GB for 4096 components of a VGG16 map) never has to be in memory at once."""
     with atomic_write(path) as tmp, zipfile.ZipFile(tmp, "w", allowZip64=True) as zf:
@@ -105,6 +133,8 @@ def _save_npz(path, mean: np.ndarray, explained_variance: np.ndarray, components
         for name, array in (("mean", mean), ("explained_variance", explained_variance)):
             with zf.open(f"{name}.npy", "w", force_zip64=True) as fh:
                 np.lib.format.write_array(fh, np.asarray(array, dtype=np.float32))
+        with zf.open("samples.npy", "w") as fh:
+            np.lib.format.write_array(fh, np.asarray(samples, dtype=np.int64))
 
 
 @dataclass(frozen=True)
@@ -275,8 +305,8 @@ def fit_pca(maps, dim: int, out: str | Path | None = None, transform=None, exact
     explained_variance = (eigenvalues / max(n - 1, 1)).float().numpy()
     if out is None:
         components = np.concatenate(list(component_blocks())).T.copy()
-        return PCAModel(mean, components, explained_variance)
-    _save_npz(out, mean, explained_variance, component_blocks(), (d, k))
+        return PCAModel(mean, components, explained_variance, n)
+    _save_npz(out, mean, explained_variance, component_blocks(), (d, k), n)
     return PCAModel.load(out)
 
 

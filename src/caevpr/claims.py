@@ -11,6 +11,7 @@ import pandas as pd
 from .methods import headline_order
 
 ALPHA = 0.05
+NEARLY = 0.02  # "nearly as good": the 95% interval of AP(1024-d) - AP(4096-d) lies above -NEARLY
 PAPER_BACKBONES = ("alexnet", "alexnet_matconvnet", "alexnet_caffenet", "vgg16")
 
 
@@ -37,8 +38,8 @@ def largest_caes(scores: pd.DataFrame) -> pd.DataFrame:
 
 def check(scores: pd.DataFrame, comparisons: pd.DataFrame, stand_in: str = "") -> pd.DataFrame:
     """One row per claim. `scores`: report.over_seeds (one row per pair and method, several seeds averaged);
-    `comparisons`: report.comparisons (paired tests, one row per seed: a claim holds only if it holds for every
-    seed); `stand_in`: what of the run is not the paper's (appended to every row)."""
+    `comparisons`: report.comparisons (paired block-bootstrap tests, one row per seed: a claim holds only if it
+    holds for every seed); `stand_in`: what of the run is not the paper's (appended to every row)."""
     rows = []
 
     def add(claim, evidence, verdict):
@@ -46,46 +47,44 @@ def check(scores: pd.DataFrame, comparisons: pd.DataFrame, stand_in: str = "") -
 
     big = largest_caes(scores)
     # 1. the CAE beats its backbone's raw map in R@1 and AP on every pair
-    vs_raw = comparisons[comparisons["B"].str.contains(" raw")]
+    what = comparisons["compared"] if "compared" in comparisons else pd.Series("", index=comparisons.index, dtype=object)
+    vs_raw = comparisons[what == "raw map"]
     vs_raw = vs_raw[vs_raw["A"].isin(big["label"])]
     if vs_raw.empty:
         add("The CAE beats its backbone's raw conv5 map in R@1 and AP on every pair", "no CAE and raw map to compare",
             "cannot be tested here")
     else:
-        r1 = [(a > b, p < ALPHA) for a, b, p in zip(vs_raw["A right, B wrong"], vs_raw["B right, A wrong"], vs_raw["R@1 McNemar p"])]
+        r1 = [(d > 0, p < ALPHA) for d, p in zip(vs_raw["R@1(A) - R@1(B)"], vs_raw["R@1 p"])]
         ap = [(d > 0, p < ALPHA) for d, p in zip(vs_raw["AP(A) - AP(B)"], vs_raw["AP p"])]
         verdicts = {_verdict(*zip(*r1)), _verdict(*zip(*ap))}
         verdict = "holds" if verdicts == {"holds"} else ("does not hold" if "does not hold" in verdicts else f"not significant at {ALPHA}")
         seeds = vs_raw["seed"] if "seed" in vs_raw and vs_raw["seed"].nunique() > 1 else [None] * len(vs_raw)
-        ev = "; ".join(f"{d}{f' seed {s}' if s is not None else ''}: R@1 +{a}/-{b} queries (McNemar p={p:.3g}), "
-                       f"AP {x:+.3f} (p={q:.3g})" for d, s, a, b, p, x, q in zip(
-            vs_raw["Dataset"], seeds, vs_raw["A right, B wrong"], vs_raw["B right, A wrong"], vs_raw["R@1 McNemar p"],
-            vs_raw["AP(A) - AP(B)"], vs_raw["AP p"]))
+        ev = "; ".join(f"{d}{f' seed {s}' if s is not None else ''}: {a} against {b}: R@1 {r:+.3f} (p={p:.3g}), "
+                       f"AP {x:+.3f} (p={q:.3g})" for d, s, a, b, r, p, x, q in zip(
+            vs_raw["Dataset"], seeds, vs_raw["A"], vs_raw["B"], vs_raw["R@1(A) - R@1(B)"], vs_raw["R@1 p"],
+            vs_raw["AP(A) - AP(B)"], vs_raw["AP p"])) + " (paired block bootstrap on the same test queries)"
         add("The CAE beats its backbone's raw conv5 map in R@1 and AP on every pair", ev, verdict)
     # 2. the CAE beats NetVLAD on most pairs
-    vs_nv = comparisons[comparisons["B"].str.contains("NetVLAD")]
+    vs_nv = comparisons[what == "NetVLAD"]
     if vs_nv.empty:
         add("The CAE beats NetVLAD on most pairs", "NetVLAD was not evaluated (it needs a Pitts30k checkpoint)",
             "cannot be tested here")
     else:
-        ok = [(a > b, p < ALPHA) for a, b, p in zip(vs_nv["A right, B wrong"], vs_nv["B right, A wrong"], vs_nv["R@1 McNemar p"])]
+        ok = [(d > 0, p < ALPHA) for d, p in zip(vs_nv["R@1(A) - R@1(B)"], vs_nv["R@1 p"])]
         add("The CAE beats NetVLAD on most pairs", f"R@1 better on {sum(b for b, _ in ok)} of {len(ok)} pairs, "
             f"significantly on {sum(b and s for b, s in ok)}", _verdict(*zip(*ok), everywhere=False))
-    # 3. a 1024-d CAE is nearly as good as the 4096-d one (Figure 5): within the 4096-d one's interval
-    cae = scores[scores["method"].str.startswith("cae ") & scores["method"].str.endswith("_c1")]
-    pairs_1024 = []
-    for pair, g in cae.groupby("pair"):
-        small, large = g[g["dim"] == 1024], g[g["dim"] == 4096]
-        if len(small) and len(large) and "AP low" in g:
-            s, l = small.iloc[0], large.iloc[0]
-            pairs_1024.append((pair, s["AP"], l["AP"], s["AP"] >= l["AP low"]))
-    if not pairs_1024:
-        add("A 1024-d CAE is nearly as good as the 4096-d one (Figure 5)", "this run has no 1024-d and 4096-d c1 CAEs of one backbone",
-            "cannot be tested here")
+    # 3. a 1024-d CAE is nearly as good as the 4096-d one (Figure 5): paired, within a stated margin
+    small = comparisons[what == "1024-d against 4096-d"]
+    claim3 = "A 1024-d CAE is nearly as good as the 4096-d one (Figure 5)"
+    if small.empty:
+        add(claim3, "this run has no 1024-d and 4096-d c1 CAEs of one backbone and seed", "cannot be tested here")
     else:
-        add("A 1024-d CAE is nearly as good as the 4096-d one (Figure 5)",
-            "; ".join(f"{p}: AP {a:.3f} against {b:.3f}" for p, a, b, _ in pairs_1024) + " (nearly: within the 4096-d AP's 95% interval)",
-            "holds" if all(x for *_, x in pairs_1024) else "does not hold")
+        seeds = small["seed"] if small["seed"].nunique() > 1 else [None] * len(small)
+        add(claim3, "; ".join(f"{d}{f' seed {s}' if s is not None else ''}: AP(1024-d) - AP(4096-d) {x:+.3f} [{lo:+.3f}, {hi:+.3f}]"
+                              for d, s, x, lo, hi in zip(small["Dataset"], seeds, small["AP(A) - AP(B)"], small["AP diff low"],
+                                                         small["AP diff high"]))
+            + f" (paired block bootstrap; nearly: the 95% interval above -{NEARLY})",
+            "holds" if (small["AP diff low"] > -NEARLY).all() else "does not hold")
     # 4. the CAE has a higher recall at 100% precision than the baselines (Figure 7)
     if big.empty:
         add("The CAE has a higher recall at 100% precision than the baselines (Figure 7)", "no CAE", "cannot be tested here")
@@ -98,14 +97,20 @@ def check(scores: pd.DataFrame, comparisons: pd.DataFrame, stand_in: str = "") -
         add("The CAE has a higher recall at 100% precision than the baselines (Figure 7)",
             f"higher than every baseline on {wins} of {total} pairs (no interval: a single threshold)",
             "holds" if wins == total else "does not hold")
-    # 5. c1 beats c2 (Table 2)
-    cae_c2 = scores[scores["method"].str.startswith("cae ") & scores["method"].str.contains("_c2")]
-    if cae_c2.empty:
-        add("The c1 encoder beats c2 (Table 2)", "no c2 configuration in this run (train.variants)", "cannot be tested here")
+    # 5. c1 beats c2 (Table 2): paired, on the ablation pair
+    ablation = comparisons[what == "c1 against c2"]
+    claim5 = "The c1 encoder beats c2 (Table 2)"
+    if ablation.empty:
+        has_c2 = scores["method"].str.startswith("cae ") & scores["method"].str.contains("_c2")
+        add(claim5, "no c2 configuration on the ablation pair (train.variants, report.ablation_pair)" if not has_c2.any()
+            else "no c1 CAE of the c2 one's d1, d2 and seed on the ablation pair", "cannot be tested here")
     else:
-        c1 = scores[scores["method"].str.startswith("cae ") & scores["method"].str.endswith("_c1")]
-        add("The c1 encoder beats c2 (Table 2)", f"best R@1 c1 {c1['R@1'].max():.3f}, c2 {cae_c2['R@1'].max():.3f}",
-            "holds" if c1["R@1"].max() > cae_c2["R@1"].max() else "does not hold")
+        ok = [(d > 0, p < ALPHA) for d, p in zip(ablation["R@1(A) - R@1(B)"], ablation["R@1 p"])]
+        add(claim5, "; ".join(f"{d} seed {s}: {a} against {b}: R@1 {x:+.3f} [{lo:+.3f}, {hi:+.3f}] (p={p:.3g})"
+                              for d, s, a, b, x, lo, hi, p in zip(ablation["Dataset"], ablation["seed"], ablation["A"], ablation["B"],
+                                                                 ablation["R@1(A) - R@1(B)"], ablation["R@1 diff low"],
+                                                                 ablation["R@1 diff high"], ablation["R@1 p"]))
+            + " (paired block bootstrap on the ablation pair's test queries)", _verdict(*zip(*ok)))
     # 6. true and false matches lie further apart than with the raw map (Figure 6)
     gaps = []
     for _, c in big.iterrows():

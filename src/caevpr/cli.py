@@ -109,7 +109,7 @@ def parser() -> argparse.ArgumentParser:
     d.add_argument("images", nargs="+", help="image files, folders, glob patterns or .txt lists of images")
     d.add_argument("--model", required=True, help="a trained model folder, e.g. data/models/<config>")
     d.add_argument("--out", required=True, help="descriptor file: .npy (+ .txt list), .h5 (hloc) or .faiss (+ .txt)")
-    d.add_argument("--method", default="cae", help="cae (default), raw, gem, max, avg, pca-<dim>, pca_whiten-<dim>")
+    d.add_argument("--method", default="cae", help="cae (default), raw, gem, max, avg, pca-<dim>, pca_whiten-<dim>, pca_whiten_reg-<dim>")
     d.add_argument("--baselines", default="data/baselines", help="where the baselines stage saved its PCAs")
     d.add_argument("--weights", help="the backbone's weights file, where the model's are not at hand")
     d.add_argument("--format", help="image format (rgb, or a Bayer pattern such as bayer_gbrg); default: the model's training images'")

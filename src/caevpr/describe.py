@@ -126,14 +126,14 @@ class Describer:
             return map_fn(Method("cae", c.backbone, c.dim, config=c.config), ctx)
         if method == "raw" or method in baselines.POOLINGS:
             return map_fn(Method(method, c.backbone, 0), ctx)
-        if kind in ("pca", "pca_whiten") and dim.isdigit():
+        if kind in baselines.PCA_KINDS and dim.isdigit():
             path = baselines_dir / c.backbone / f"pca-{dim}.npz"
             if not path.is_file():
                 raise ModelError(f"{path}: no fitted PCA for --method {method}; the baselines stage fits those of "
                                  f"evaluate.pca_dims (dvc repro baselines)")
             ctx.pcas[(c.backbone, int(dim))] = baselines.PCAModel.load(path)
             return map_fn(Method(kind, c.backbone, int(dim), config=dim), ctx)
-        raise ValueError(f"--method {method!r}: choose cae, raw, gem, max, avg, pca-<dim> or pca_whiten-<dim>")
+        raise ValueError(f"--method {method!r}: choose cae, raw, gem, max, avg, pca-<dim> pca_whiten-<dim> or pca_whiten_reg-<dim>")
 
     def identity(self, images: list[Path]) -> dict:
         """What decides the descriptors: a partial run is resumed only for the same model, method and images."""

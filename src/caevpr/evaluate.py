@@ -53,9 +53,10 @@ def map_fn(method: Method, ctx: Context) -> Callable[[np.ndarray], np.ndarray]:
         return lambda m: baselines.pool(m, method.kind, ctx.gem_p)
     if method.kind == "rp":
         return baselines.RandomProjection(method.dim).project
-    if method.kind in ("pca", "pca_whiten"):
+    if method.kind in baselines.PCA_KINDS:
         pca = ctx.pcas[(method.backbone, int(method.config))]
-        return lambda m: pca.project(m, method.kind == "pca_whiten").astype(np.float32)
+        whiten, shrunk = method.kind != "pca", method.kind == "pca_whiten_reg"
+        return lambda m: pca.project(m, whiten, shrunk).astype(np.float32)
     if method.kind == "cae":
         model = ctx.caes[method.config]
         device = next(model.parameters()).device
@@ -87,8 +88,16 @@ class MethodResult:
     pr: metrics.PRCurve
     distances: retrieval.DistanceHistograms
     neighbours: retrieval.Neighbours  # top-k per query
-    intervals: dict[str, stats.Interval] = field(default_factory=dict)  # "R@1", "AP": 95% bootstrap over queries
+    intervals: dict[str, stats.Interval] = field(default_factory=dict)  # "R@1", "AP": 95% block bootstrap (add_intervals)
     first_correct: np.ndarray | None = None  # per query: rank of the first correct match (1-based), 0: none in the top max(recall_at)
+
+    @property
+    def top1_correct(self) -> np.ndarray:
+        return self.first_correct == 1
+
+    @property
+    def top1_similarity(self) -> np.ndarray:
+        return self.neighbours.similarity[:, 0]
 
     def summary(self) -> dict:
         m = self.method
@@ -126,7 +135,6 @@ def evaluate_method(method: Method, ctx: Context, pair: EvalPair, recall_at, kee
     hit = metrics.correct_matrix(nn, pair.positives)[:, :max(recall_at)]
     result = MethodResult(
         first_correct=np.where(hit.any(axis=1), hit.argmax(axis=1) + 1, 0),
-        intervals=query_intervals(nn, pair.positives, recall_at),
         method=method,
         recall=metrics.recall_at_n(nn, pair.positives, recall_at),
         pr=metrics.pr_curve(nn, pair.positives),
@@ -139,26 +147,58 @@ def evaluate_method(method: Method, ctx: Context, pair: EvalPair, recall_at, kee
     return result
 
 
-def query_intervals(nn: retrieval.Neighbours, positives, recall_at) -> dict[str, stats.Interval]:
-    """95% bootstrap intervals over the pair's queries of every Recall@N and of AP (fixed seed, the same
-    resamples for every method of the pair, so their intervals are comparable)."""
-    hit = metrics.correct_matrix(nn, positives)
-    if not len(hit):
-        return {}
-    idx = stats.resample_indices(len(hit))
-    out = {f"R@{n}": stats.mean_interval(hit[:, :n].any(axis=1), idx=idx) for n in recall_at}
-    out["AP"] = stats.ap_interval(hit[:, 0], nn.similarity[:, 0], idx=idx)
+def ground_truth_window(pair: EvalPair) -> int:
+    """The pair's ground-truth window in queries: the median number of database images a query counts as
+    correct (5 for Nordland's +-2 frames). A block of the bootstrap is never shorter, so that queries that
+    share correct matches stay together."""
+    return int(np.median([len(p) for p in pair.positives])) if pair.positives else 1
+
+
+def block_plan(results: list[MethodResult], pair: EvalPair) -> stats.BlockPlan:
+    """How the pair's queries are resampled for every method's interval and every paired test (stats.block_length
+    on the methods' per-query top-1 correctness, floored at the ground-truth window)."""
+    return stats.block_length([r.top1_correct for r in results], ground_truth_window(pair))
+
+
+def add_intervals(results: list[MethodResult], plan: stats.BlockPlan, recall_at) -> None:
+    """Every method's 95% block-bootstrap intervals of each Recall@N and of AP, on the same resamples (the
+    plan's), so that their intervals are comparable and paired differences can be drawn from them."""
+    if not results or not len(results[0].first_correct):
+        return
+    idx = plan.indices(len(results[0].first_correct))
+    for r in results:
+        fc = r.first_correct
+        r.intervals = {f"R@{n}": stats.mean_interval((fc > 0) & (fc <= n), idx=idx) for n in recall_at}
+        r.intervals["AP"] = stats.ap_interval(r.top1_correct, r.top1_similarity, idx=idx)
+
+
+def validate(methods: list[Method], ctx: Context, pair: EvalPair, recall_at) -> dict[str, dict[str, float]]:
+    """Every method's Recall@N and AP on a validation pair (the validation region's queries against the same
+    whole database): what the report chooses a family's best member (a CAE's PCA rival) by, never the test
+    queries. Only the nearest neighbours are computed (no distances, no intervals)."""
+    out = {}
+    for m in methods:
+        db, q = pair_descriptors(m, ctx, pair)
+        nn = retrieval.top_k(q, db, max(recall_at), chunk=ctx.chunk)
+        out[m.name] = {**{f"R@{n}": v for n, v in metrics.recall_at_n(nn, pair.positives, recall_at).items()},
+                       "AP": metrics.pr_curve(nn, pair.positives).ap}
+        note(f"validate {pair.name}: {m.label}: R@{min(recall_at)} {out[m.name][f'R@{min(recall_at)}']:.3f}, AP {out[m.name]['AP']:.3f}")
     return out
 
 
 PR_FILE, DISTANCES_FILE = "pr.csv", "distances.csv"  # under reports/plots/<pair>/
+PER_QUERY_FILE, VALIDATION_FILE = "per_query.csv", "validation.json"  # under reports/eval/<pair>/
 
 
 def write_results(pair: EvalPair, results: list[MethodResult], unavailable: list[Method], folder: str | Path,
-                  plots_folder: str | Path, metrics_file: str | Path, weights: dict[str, str] | None = None) -> None:
-    """Per pair: `folder`/metrics.json (every number, and `weights`: each backbone's weights identity),
-    retrievals.csv (top-k per query) and first_correct.csv
-    (the rank of each query's first correct match); `plots_folder`/pr.csv (every method's precision-recall
+                  plots_folder: str | Path, metrics_file: str | Path, weights: dict[str, str] | None = None,
+                  plan: stats.BlockPlan | None = None, validation: dict | None = None,
+                  validation_pair: EvalPair | None = None) -> None:
+    """Per pair: `folder`/metrics.json (every number, `weights`: each backbone's weights identity, and the
+    bootstrap's block `plan`), retrievals.csv (top-k per query), per_query.csv (per method and query: the rank
+    of the first correct match, the top-1 decision and its similarity at full float32 precision: what paired
+    tests and means over seeds resample) and, for a pair with a validation region, validation.json (`validate`
+    on `validation_pair`); `plots_folder`/pr.csv (every method's precision-recall
     curve: `dvc plots show` draws them in one chart per pair) and distances.csv (true and false match counts
     per L2-distance bin); and the flat DVC metrics file."""
     folder, plots_folder = Path(folder), Path(plots_folder)
@@ -170,6 +210,7 @@ def write_results(pair: EvalPair, results: list[MethodResult], unavailable: list
         "methods": {r.method.name: r.summary() for r in results},
         "not available": {m.name: f"not available: needs {m.missing}" for m in unavailable},
         "weights": dict(weights or {}),
+        "bootstrap": (plan or stats.BlockPlan(1, 1, float("nan"))).as_dict(),
     }
     flat = {r.method.name: {k: round(v, 4) for k, v in r.summary().items() if k.startswith(("AP", "R@")) and "queries" not in k}
             for r in results}
@@ -182,11 +223,16 @@ def write_results(pair: EvalPair, results: list[MethodResult], unavailable: list
             "distance": (r.distances.edges[:-1] + r.distances.edges[1:]) / 2,
             "true": r.distances.true_counts, "false": r.distances.false_counts}) for r in results]) if results else pd.DataFrame(),
     }
-    tables[folder / "first_correct.csv"] = pd.DataFrame({  # what a mean over seeds needs to resample queries
+    per_query = pd.DataFrame({  # what paired tests and means over seeds resample
         "method": np.repeat([r.method.name for r in results], pair.n_queries),
         "query": np.tile(np.arange(pair.n_queries), len(results)),
         "rank": np.concatenate([r.first_correct for r in results]) if results else np.zeros(0, int),
+        "top1_correct": np.concatenate([r.top1_correct for r in results]).astype(int) if results else np.zeros(0, int),
+        "top1_similarity": np.concatenate([r.top1_similarity for r in results]) if results else np.zeros(0, np.float32),
     })
+    val = None if validation is None else {"pair": validation_pair.name if validation_pair else "",
+                                           "queries": validation_pair.n_queries if validation_pair else 0,
+                                           "methods": validation}
     gt = [set(p.tolist()) for p in pair.positives]
     tables[folder / "retrievals.csv"] = pd.concat([pd.DataFrame({
         "method": r.method.name,
@@ -200,6 +246,9 @@ def write_results(pair: EvalPair, results: list[MethodResult], unavailable: list
     # killed part-way leaves the previous results (or none), never a mix that looks complete
     with atomic_dir(folder) as out, atomic_dir(plots_folder) as plots_out:
         (out / "metrics.json").write_text(json.dumps(summary, indent=1))
+        per_query.to_csv(out / PER_QUERY_FILE, index=False, float_format="%.9g")  # float32 exactly
+        if val is not None:
+            (out / VALIDATION_FILE).write_text(json.dumps(val, indent=1))
         for path, df in tables.items():
             target = out / path.relative_to(folder) if path.is_relative_to(folder) else plots_out / path.relative_to(plots_folder)
             target.parent.mkdir(parents=True, exist_ok=True)
@@ -223,7 +272,7 @@ def load_context(P, available: list[Method], features_dir, baselines_dir, models
         if m.backbone not in ctx.stores:
             ctx.stores[m.backbone] = open_stores(features_dir, bp, P.features, store_names)
         shape = next(iter(ctx.stores[m.backbone].values())).shape[1:]
-        if m.kind in ("pca", "pca_whiten"):
+        if m.kind in baselines.PCA_KINDS:
             key = (m.backbone, m.dim)
             if key not in ctx.pcas:
                 ctx.pcas[key] = baselines.PCAModel.load(pca_path(baselines_dir, m.backbone, f"pca-{m.dim}"))

@@ -16,7 +16,8 @@ LETTER = {"alexnet": "A", "alexnet_matconvnet": "A", "alexnet_caffenet": "A", "v
 
 @dataclass(frozen=True)
 class Method:
-    """One descriptor: `kind` in raw | gem | max | avg | pca | pca_whiten | rp | cae | netvlad, on `backbone`."""
+    """One descriptor: `kind` in raw | gem | max | avg | pca | pca_whiten | pca_whiten_reg | rp | cae | netvlad,
+    on `backbone` (pca_whiten_reg: the regularised whitening, baselines.oas_shrinkage)."""
 
     kind: str
     backbone: str
@@ -54,7 +55,7 @@ class Method:
             widths, variant = self.shape.split("_", 1)
             return f"Ours{LETTER.get(self.backbone, 'E')} {widths} {variant} ({self.dim}-d)"
         names = {"raw": "raw", "gem": "GeM", "max": "max-pool", "avg": "avg-pool", "pca": "PCA",
-                 "pca_whiten": "PCA-whitened", "netvlad": "NetVLAD", "rp": "random projection"}
+                 "pca_whiten": "PCA-whitened", "pca_whiten_reg": "PCA-whitened, OAS-shrunk", "netvlad": "NetVLAD", "rp": "random projection"}
         return f"{self.backbone} {names[self.kind]} ({self.dim}-d)" if self.dim else f"{self.backbone} {names[self.kind]}"
 
     @property
@@ -115,7 +116,8 @@ def listed(P) -> tuple[list[Method], list[Method]]:
         if ep.raw:
             out.append(Method("raw", bp.name, c * h * w))
         out += [Method(k, bp.name, c) for k in ep.pooling]
-        out += [Method(k, bp.name, d, config=str(d)) for d in pca_dimensions(P, bp.name) for k in ("pca", "pca_whiten")]
+        out += [Method(k, bp.name, d, config=str(d)) for d in pca_dimensions(P, bp.name)
+                for k in ("pca", "pca_whiten", "pca_whiten_reg")]
         if ep.equal_dim:  # a Gaussian random projection at every CAE's size (nothing to fit)
             out += [Method("rp", bp.name, d, config=str(d)) for d in sorted({m.dim for m in cae_methods(P, bp.name)})]
         out += cae_methods(P, bp.name)
@@ -147,7 +149,7 @@ def distinct(methods: list[Method]) -> list[Method]:
     scored (and tabled) once, under the first dimension asked for."""
     seen, out = set(), []
     for m in methods:
-        key = (m.kind, m.backbone, m.dim) if m.kind in ("pca", "pca_whiten") else (m.kind, m.backbone, m.config)
+        key = (m.kind, m.backbone, m.dim) if m.kind.startswith("pca") else (m.kind, m.backbone, m.config)
         if key not in seen:
             seen.add(key)
             out.append(m)

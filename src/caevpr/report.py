@@ -30,11 +30,20 @@ class PairResults:
     pr: pd.DataFrame
     distances: pd.DataFrame
     retrievals: pd.DataFrame
-    first_correct: pd.DataFrame | None = None  # method, query, rank of the first correct match (0: none)
+    first_correct: pd.DataFrame | None = None  # method, query, rank of the first correct match (0: none); and
+    # top1_correct, top1_similarity (full float32 precision) in results saved since block bootstraps
+    validation: dict | None = None  # validation.json: every method's R@N and AP on the pair's validation queries
 
     @property
     def label(self) -> str:
         return self.summary["label"]
+
+    @property
+    def plan(self):
+        """How this pair's queries are resampled (stats.BlockPlan, as the evaluation saved it)."""
+        from .stats import BlockPlan
+
+        return BlockPlan.of_dict(self.summary.get("bootstrap"))
 
 
 def load(eval_dir: str | Path, plots_dir: str | Path, pair_names: list[str]) -> dict[str, PairResults]:
@@ -55,10 +64,12 @@ def load(eval_dir: str | Path, plots_dir: str | Path, pair_names: list[str]) -> 
                 t, f = (pd.read_csv(plots / "distances" / f"{slug(method)}__{k}.csv") for k in ("true", "false"))
                 dist.append(pd.DataFrame({"method": method, "distance": t["distance"], "true": t["count"], "false": f["count"]}))
             pr, dist = pd.concat(pr), pd.concat(dist)
-        ranks = folder / "first_correct.csv"
+        ranks = next((f for f in (folder / "per_query.csv", folder / "first_correct.csv") if f.is_file()), None)
+        val = folder / "validation.json"
         out[name] = PairResults(name=name, summary=summary, pr=pr, distances=dist,
                                 retrievals=pd.read_csv(folder / "retrievals.csv"),
-                                first_correct=pd.read_csv(ranks) if ranks.is_file() else None)
+                                first_correct=pd.read_csv(ranks) if ranks else None,
+                                validation=json.loads(val.read_text()) if val.is_file() else None)
     return out
 
 
@@ -80,8 +91,9 @@ AVERAGED = ("AP", "R@")  # the metrics whose range over seeds is shown, and whos
 def over_seeds(results: dict[str, PairResults]) -> pd.DataFrame:
     """`scores` with one row per pair and method group: CAEs of one configuration trained from several seeds
     become one row with the mean over seeds of every number, `seeds` (how many), `<metric> min`/`max` (the
-    range over seeds) and the 95% interval of the mean over queries (the same queries resampled for every
-    seed, from the saved per-query ranks and top-1 decisions). A single seed's row is as saved."""
+    range over seeds) and the 95% interval of the mean, two levels: each resample draws seeds with replacement and
+    blocks of queries (the pair's block plan, the same blocks for every seed drawn), from the saved per-query
+    ranks and top-1 decisions. A single seed's row is as saved."""
     from . import stats
 
     s = scores(results)
@@ -97,13 +109,14 @@ def over_seeds(results: dict[str, PairResults]) -> pd.DataFrame:
             if r.first_correct is not None:
                 fc = r.first_correct
                 ranks = np.stack([fc.loc[fc["method"] == m, "rank"].to_numpy() for m in g["method"]])
-                idx = stats.resample_indices(ranks.shape[1])
+                idx = r.plan.indices(ranks.shape[1])
+                draws = stats.seed_draws(len(g), r.plan.resamples, r.plan.seed)
                 for c in shown:
                     if c.startswith("R@") and c[2:].isdigit():
-                        iv = stats.seed_mean_interval((ranks > 0) & (ranks <= int(c[2:])), idx=idx)
+                        iv = stats.seed_mean_interval((ranks > 0) & (ranks <= int(c[2:])), idx=idx, draws=draws)
                         row[f"{c} low"], row[f"{c} high"] = iv.low, iv.high
                 correct, sim = zip(*(top1(r, m) for m in g["method"]))
-                iv = stats.seed_mean_ap_interval(np.stack(correct), np.stack(sim), idx=idx)
+                iv = stats.seed_mean_ap_interval(np.stack(correct), np.stack(sim), idx=idx, draws=draws)
                 row["AP low"], row["AP high"] = iv.low, iv.high
             else:  # results saved before per-query ranks: no interval rather than a wrong one
                 row.update({c: np.nan for c in row if str(c).endswith((" low", " high"))})
@@ -177,7 +190,7 @@ def table2(results: dict[str, PairResults], pair: str) -> pd.DataFrame:
     return pd.DataFrame(rows).sort_values(["backbone", "variant", "d1", "d2", "d3"]).reset_index(drop=True)
 
 
-SWEPT = ("cae", "pca", "pca_whiten", "rp")  # families drawn as a line over their own dimensions in Figure 5
+SWEPT = ("cae", "pca", "pca_whiten", "pca_whiten_reg", "rp")  # families drawn as a line over their own dimensions in Figure 5
 
 
 def _styles(s: pd.DataFrame) -> dict[str, str]:
@@ -397,35 +410,101 @@ def paper_vs_run(results: dict[str, PairResults], pair_datasets: dict[str, str],
 
 
 def top1(r: PairResults, method: str) -> tuple[np.ndarray, np.ndarray]:
-    """A method's top-1 decision per query of a pair (correct?, cosine similarity), in query order, from the
-    saved retrievals (similarities are saved to 6 significant digits)."""
+    """A method's top-1 decision per query of a pair (correct?, cosine similarity), in query order: from the
+    per-query file at full float32 precision, or from the retrievals of results saved before it (6 digits)."""
+    fc = r.first_correct
+    if fc is not None and "top1_similarity" in fc:
+        t = fc[fc["method"] == method]
+        return t["top1_correct"].to_numpy(bool), t["top1_similarity"].to_numpy(np.float64)
     t = r.retrievals[(r.retrievals["method"] == method) & (r.retrievals["rank"] == 1)]
     return t["correct"].to_numpy(bool), t["similarity"].to_numpy(np.float64)
 
 
-def comparisons(results: dict[str, PairResults]) -> pd.DataFrame:
+RIVAL_FAMILY = ("pca", "pca_whiten", "pca_whiten_reg")  # the PCA family a CAE is compared with
+
+
+def validation_sources(results: dict[str, PairResults]) -> dict[str, str]:
+    """pair -> the pair whose validation queries choose its rivals: its own, or for a pair without validation
+    queries (an evaluation-only dataset) the first pair that has them (the training dataset's); pairs of results
+    saved without validation are left out (no rival is chosen for them)."""
+    own = [n for n, r in results.items() if r.validation is not None]
+    return {n: (n if n in own else own[0]) for n in results if own}
+
+
+@dataclass(frozen=True)
+class Rival:
+    """The member of a family chosen for a CAE, and how: on which validation queries, by which score."""
+
+    method: str
+    note: str
+
+
+def pca_rival(results: dict[str, PairResults], pair: str, cae: str) -> Rival | None:
+    """The CAE's PCA rival on `pair`: of the PCA family on its backbone at the CAE's dimension (any dimension
+    when none has it: a PCA is capped at the rank of the training maps, N - 1), the member with the highest AP on
+    the validation queries (validation_sources), R@1 breaking ties. The test queries never choose it."""
+    source = validation_sources(results).get(pair)
+    if source is None:
+        return None
+    info, val = results[pair].summary["methods"], results[source].validation["methods"]
+    family = [m for m, x in info.items() if x["kind"] in RIVAL_FAMILY and x["backbone"] == info[cae]["backbone"] and m in val]
+    same = [m for m in family if info[m]["dim"] == info[cae]["dim"]]
+    if not (same or family):
+        return None
+    best = max(same or family, key=lambda m: (val[m]["AP"], val[m]["R@1"]))
+    where = results[source].validation.get("pair") or source
+    return Rival(best, f"{info[best]['label']}: the highest validation AP ({val[best]['AP']:.3f}) of the "
+                       f"{len(same or family)} PCA variants {'of its size' if same else 'fitted'}, on the validation queries of {where}")
+
+
+def _cae_pairs(info: dict) -> list[tuple[str, str, str]]:
+    """(A, B, what) for the paired claims among a pair's CAEs, same backbone and seed: the 1024-d c1 CAE against the
+    4096-d one (Figure 5), and the headline c1 CAE against every c2 one of the same d1 and d2 (Table 2)."""
+    caes = {m: x for m, x in info.items() if x["kind"] == "cae"}
+    widths = lambda x: x["group"].rsplit("-", 1)[0]  # noqa: E731  (kind, backbone, d1-d2)
+    out = []
+    for a, x in caes.items():
+        if not x["group"].endswith("_c1"):
+            continue
+        peers = [m for m, y in caes.items() if (y["backbone"], y["seed"]) == (x["backbone"], x["seed"]) and m != a]
+        out += [(a, b, "1024-d against 4096-d") for b in peers
+                if caes[b]["group"].endswith("_c1") and (x["dim"], caes[b]["dim"]) == (1024, 4096)]
+        largest = all(caes[m]["dim"] <= x["dim"] for m in peers if caes[m]["group"].endswith("_c1") and widths(caes[m]) == widths(x))
+        out += [(a, b, "c1 against c2") for b in peers
+                if largest and caes[b]["group"].endswith("_c2") and widths(caes[b]) == widths(x)]
+    return out
+
+
+def comparisons(results: dict[str, PairResults], ablation_pair: str | None = None) -> pd.DataFrame:
     """Paired tests on the same queries, per pair: every CAE (each seed) against the raw map of its backbone,
-    against NetVLAD, and against the better (by AP) of PCA and PCA-whitening at the CAE's dimension (any
-    dimension when none has it: a PCA is capped at the rank of the training maps, N - 1). R@1: exact McNemar on
-    per-query top-1 correctness; AP: paired bootstrap of the difference (95% interval and two-sided p)."""
+    against NetVLAD and against its PCA rival (`pca_rival`: chosen on validation queries); and, for the claims,
+    the 1024-d c1 CAE against the 4096-d one on every pair and c1 against c2 on `ablation_pair`. R@1 and AP:
+    paired block bootstrap of the difference (the pair's block plan; 95% interval, two-sided p); the exact McNemar
+    test of R@1 beside it, which assumes independent queries (secondary)."""
     from . import stats
 
     rows = []
-    for r in results.values():
+    for name, r in results.items():
         methods = list(r.summary["methods"])
         info = r.summary["methods"]
+        idx = r.plan.indices(int(r.summary["queries"]))
+        tests = []
         for cae in (m for m in methods if info[m]["kind"] == "cae"):
             backbone = info[cae]["backbone"]
-            rivals = [m for m in methods if (info[m]["kind"], info[m]["backbone"]) == ("raw", backbone) or info[m]["kind"] == "netvlad"]
-            pcas = [m for m in methods if info[m]["kind"] in ("pca", "pca_whiten") and info[m]["backbone"] == backbone]
-            same = [m for m in pcas if info[m]["dim"] == info[cae]["dim"]]  # evaluate.equal_dim fits these
-            if same or pcas:
-                rivals.append(max(same or pcas, key=lambda m: info[m]["AP"]))
-            for other in rivals:
-                c = stats.compare(*top1(r, cae), *top1(r, other))
-                rows.append({"Dataset": r.label, "A": info[cae]["label"], "seed": info[cae]["seed"],
-                             "B": info[other]["label"],
-                             "queries": int(r.summary["queries"]), "A right, B wrong": c.a_only, "B right, A wrong": c.b_only,
-                             "R@1 McNemar p": c.mcnemar_p, "AP(A) - AP(B)": c.ap_difference.value,
-                             "AP diff low": c.ap_difference.low, "AP diff high": c.ap_difference.high, "AP p": c.ap_p})
+            tests += [(cae, m, "raw map" if info[m]["kind"] == "raw" else "NetVLAD") for m in methods
+                      if (info[m]["kind"], info[m]["backbone"]) == ("raw", backbone) or info[m]["kind"] == "netvlad"]
+            rival = pca_rival(results, name, cae)
+            if rival is not None:
+                tests.append((cae, rival.method, f"PCA rival ({rival.note})"))
+        tests += [t for t in _cae_pairs(info) if t[2] != "c1 against c2" or name == ablation_pair]
+        for a, b, what in tests:
+            c = stats.compare(*top1(r, a), *top1(r, b), idx=idx)
+            rows.append({"Dataset": r.label, "A": info[a]["label"], "seed": info[a]["seed"], "B": info[b]["label"],
+                         "compared": what, "queries": int(r.summary["queries"]),
+                         "R@1(A) - R@1(B)": c.r1_difference.value, "R@1 diff low": c.r1_difference.low,
+                         "R@1 diff high": c.r1_difference.high, "R@1 p": c.r1_p,
+                         "AP(A) - AP(B)": c.ap_difference.value, "AP diff low": c.ap_difference.low,
+                         "AP diff high": c.ap_difference.high, "AP p": c.ap_p,
+                         "A right, B wrong": c.a_only, "B right, A wrong": c.b_only,
+                         "R@1 McNemar p (independent queries)": c.mcnemar_p, "bootstrap block": r.plan.block})
     return pd.DataFrame(rows)

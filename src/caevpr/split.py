@@ -43,6 +43,12 @@ class Split:
                 return p
         raise KeyError(f"no {region} pair with database {database!r} and query {query!r}")
 
+    def validation_pair(self, database: str, query: str) -> EvalPair | None:
+        """The validation pair of a configured pair (its query traversal's validation region against the same
+        database); None for a pair of an evaluation-only dataset, whose rivals are chosen on the training
+        dataset's first validation pair (report.validation_sources)."""
+        return next((p for p in self.pairs if (p.database.name, p.query.name, p.region) == (database, query, "val")), None)
+
     def in_region(self, name: str, region: str) -> Traversal:
         """The images of traversal `name` that lie in `region` (e.g. the training images)."""
         return self.traversals[name].subset(self.regions[name] == region)

@@ -1,5 +1,5 @@
-"""The run in a few lines: per pair the CAE against its raw map and the PCA it is compared with, R@1 and AP
-with 95% intervals and the paper's value where the pair is one of its datasets, then the claims' verdicts and
+"""The run in a few lines: per pair the CAE against its raw map and its PCA rival (chosen on validation queries,
+report.pca_rival), R@1 and AP with 95% block-bootstrap intervals and the paper's value where the pair is one of its datasets, then the claims' verdicts and
 where the full results are. Printed at the end of the report stage (on the terminal that ran `dvc repro`),
 shown at the top of the landing page and written as `reports/tables/headline.md` (the README's headline of a
 published run), from the same saved results.
@@ -109,10 +109,10 @@ def paper_value(row: pd.Series, dataset: str | None, table: pd.DataFrame) -> tup
     return NAN, NAN
 
 
-def _score(row: pd.Series, dataset: str | None, table: pd.DataFrame) -> Score:
+def _score(row: pd.Series, dataset: str | None, table: pd.DataFrame, note: str = "") -> Score:
     seeds = int(row.get("seeds", 1) or 1)
     get = lambda c: float(row.get(c, NAN))  # noqa: E731
-    return Score(str(row["label"]) + (f", mean of {seeds} seeds" if seeds > 1 else ""), get("R@1"),
+    return Score(str(row["label"]) + (f", mean of {seeds} seeds" if seeds > 1 else "") + note, get("R@1"),
                  get("R@1 low"), get("R@1 high"), get("AP"), get("AP low"), get("AP high"), *paper_value(row, dataset, table))
 
 
@@ -128,9 +128,9 @@ def of_run(scores: pd.DataFrame, comparisons: pd.DataFrame, verdicts: pd.DataFra
         raw = here[(here["kind"] == "raw") & (here["backbone"] == cae["backbone"])]
         rivals = comparisons[(comparisons["Dataset"] == cae["Dataset"]) & (comparisons["A"] == cae["label"])] \
             if len(comparisons) else comparisons
-        pca = here[here["label"].isin(rivals["B"]) & here["kind"].isin(["pca", "pca_whiten"])] if len(rivals) else here.iloc[:0]
+        pca = here[here["label"].isin(rivals["B"]) & here["kind"].isin(["pca", "pca_whiten", "pca_whiten_reg"])] if len(rivals) else here.iloc[:0]
         paper = (paper_datasets or {}).get(cae["pair"])
         pairs.append(PairLine(str(cae["Dataset"]), _score(cae, paper, table),
                               _score(raw.iloc[0], paper, table) if len(raw) else None,
-                              _score(pca.iloc[0], paper, table) if len(pca) else None))
+                              _score(pca.iloc[0], paper, table, ", chosen on validation") if len(pca) else None))
     return Summary(pairs, list(zip(verdicts["verdict"], verdicts["claim"])), landing)
