@@ -1,7 +1,9 @@
 # Real Nordland (../shared/data/nordland_trimmed: summer and winter, 3576 frames each, 64x32 grayscale).
 # Use it:  python -m caevpr.config configs/nordland.yaml && dvc repro
 # The CAE is trained on the first half of the line (both seasons), validated on the next tenth, and tested
-# with the winter frames of the last 40% (1430 queries, the paper's 1415) against all 3576 summer frames.
+# with the winter frames of the last 40% (1420 queries, 10 frames of the region left out as a gap) two ways:
+# against the summer frames of the same stretch (1420, the paper's protocol: 1415 against 1415) and against
+# all 3576 summer frames (RobotCar's protocol: the whole reference traversal, 2.5x the distractors).
 # Correct within 2 frames (the paper). Time on a 2-core CPU: see docs/benchmarks.md.
 
 data:
@@ -39,7 +41,8 @@ split:
   frame_window: 2            # the paper: within 2 frames (the authors' code: [-3, 2])
   frame_gap: 10              # frames left out between regions (every frame here is 10 s of travel)
   pairs:
-    - {database: summer, query: winter}
+    - {database: summer@region, query: winter}      # the paper's protocol: the summer frames of the query's region
+    - {database: summer, query: winter}             # RobotCar's protocol: all summer frames
 
 features:                    # backbone maps of every image the split uses, cached once (float16)
   height: 480                # input resolution (the paper: 480x640)
@@ -86,4 +89,4 @@ evaluate:                    # every descriptor scored on every test pair (one D
 report:
   ablation_pair: summer__winter
   examples: 4
-  paper_datasets: {summer__winter: Nordland}
+  paper_datasets: {summer@region__winter: Nordland}   # the pair under the paper's protocol

@@ -49,7 +49,8 @@ split:
   frame_window: 2            # the paper's Nordland: within 2 frames; Gardens Point: within 2 places (VPR-Bench's)
   frame_gap: 10              # frames left out between regions
   pairs:
-    - {database: summer, query: winter}             # Nordland: 1430 winter queries of the test region, all summer frames
+    - {database: summer@region, query: winter}      # Nordland, the paper's protocol: 1420 winter queries against the 1420 summer frames of the test region
+    - {database: summer, query: winter}             # Nordland, RobotCar's protocol: the same queries against all 3576 summer frames
     - {database: day_left, query: night_right}      # day/night and a lateral shift: the hard one
     - {database: day_right, query: night_right}     # day/night only
     - {database: day_left, query: day_right}        # viewpoint only
@@ -99,6 +100,6 @@ evaluate:
   netvlad: null              # no Pitts30k NetVLAD checkpoint here: reported as not available
 
 report:
-  ablation_pair: summer__winter   # Table 2 on Nordland (1430 queries; the paper: dbNight vs. qSnow)
+  ablation_pair: summer__winter   # Table 2 on Nordland (1420 queries, all summer frames; the paper: dbNight vs. qSnow)
   examples: 4
-  paper_datasets: {summer__winter: Nordland}   # Gardens Point is none of the paper's datasets (UACampus is not here)
+  paper_datasets: {summer@region__winter: Nordland}   # the paper's protocol; Gardens Point is none of the paper's datasets (UACampus is not here)

@@ -56,6 +56,26 @@ def test_pair_must_name_a_known_traversal(raw):
     assert "split.pairs[0].query='dusk'" in msg and "data.traversals" in msg
 
 
+def test_a_region_database_names_a_known_traversal_of_the_split_dataset_once(raw):
+    """`database: <name>@region` (the paper's Nordland protocol) is checked like any database, and only the split
+    dataset has regions; one pair named twice would share a results folder."""
+    import copy
+
+    raw["split"]["pairs"].append({"database": "sun_cloud@region", "query": "snow"})
+    P = params.parse(copy.deepcopy(raw))
+    assert P.split.pairs[-1].name == "sun_cloud@region__snow" and P.split.pairs[-1].database_traversal == "sun_cloud"
+    raw["split"]["pairs"][-1]["database"] = "sun@region"
+    msg = _error(copy.deepcopy(raw))
+    assert "split.pairs[4].database='sun@region'" in msg and "may end in @region" in msg
+    raw["split"]["pairs"][-1] = dict(raw["split"]["pairs"][0])
+    assert "names a pair twice" in _error(copy.deepcopy(raw))
+    extra = {"kind": "uacampus", "root": "datasets/uacampus", "traversals": [{"name": "campus_night", "condition": "night"},
+                                                                           {"name": "campus_day", "condition": "day"}]}
+    raw["data"]["test_datasets"] = [extra]
+    raw["split"]["pairs"][-1] = {"database": "campus_night@region", "query": "campus_day"}
+    assert "an evaluation-only dataset has no regions" in _error(raw)
+
+
 def test_unknown_dataset_kind_lists_the_allowed(raw):
     raw["data"]["kind"] = "kitti"
     msg = _error(raw)

@@ -21,7 +21,7 @@ pytestmark = [pytest.mark.pipeline, pytest.mark.real_data]
 REAL = yaml.safe_load((ROOT / "configs/real.yaml").read_text())
 FRAMES = range(10, 2010, 10)  # the first 200 frames of each season
 BACKBONE = "alexnet_caffenet"
-PAIRS = ["summer__winter", "day_left__night_right", "day_right__night_right", "day_left__day_right"]
+PAIRS = ["summer@region__winter", "summer__winter", "day_left__night_right", "day_right__night_right", "day_left__day_right"]
 
 
 def _small(extra: dict) -> dict:
@@ -48,7 +48,7 @@ def repo(tmp_path_factory):
     log = dvc(repo, "repro")
     for stage in ("split", "features", "baselines", "report", f"train@{BACKBONE}-16-16-16-c1-43",
                   f"train@{BACKBONE}-16-16-4-c1-43", *(f"train_extra@{i}" for i in range(3)),
-                  *(f"evaluate@{i}" for i in range(4))):
+                  *(f"evaluate@{i}" for i in range(5))):
         assert f"Running stage '{stage}'" in log, stage
     return repo
 

@@ -78,7 +78,9 @@ def test_two_forced_runs_give_byte_identical_metrics_and_record_versions_and_dev
     repo, _, _, first = world
     dvc(repo, "repro", "--force", "report")
     second = {p.name: p.read_bytes() for p in (repo / "reports/metrics").glob("*.json")}
-    assert set(first) == {f"eval_{PAIR}.json", "train_efficientnet_lite0_8-8-4_c1_s43.json"} == set(second)
+    # configs/nordland.yaml's two Nordland pairs: the paper's protocol (summer@region) and RobotCar's
+    assert set(first) == {f"eval_summer@region__{PAIR.split('__')[1]}.json", f"eval_{PAIR}.json",
+                          "train_efficientnet_lite0_8-8-4_c1_s43.json"} == set(second)
     for name in first:
         assert first[name] == second[name], f"{name} differs between two forced runs"
     prov = json.loads((repo / "reports/provenance/03_train_efficientnet_lite0_8-8-4_c1_s43.json").read_text())

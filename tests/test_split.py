@@ -90,6 +90,34 @@ def test_frame_indexed_split_leaves_a_gap():
     assert test.criterion == "frames -2..+2" and test.n_queries == 190
 
 
+def test_the_papers_nordland_protocol_matches_the_queries_against_their_own_regions_frames(tmp_path):
+    """`database: summer@region`: the database is the summer frames of the query's region (the paper's 1415 against
+    1415), beside the RobotCar protocol's whole summer traversal; both pairs come from one split and survive a
+    save, and Table 1 says which pair uses which."""
+    frames = np.arange(1000)
+    travs = [Traversal(n, n, tuple(f"{n}/{f}" for f in frames), frames=frames) for n in ("summer", "winter")]
+    sp = split_params(reference=None, frame_gap=10, pairs=[params.PairParams(database="summer@region", query="winter"),
+                                                           params.PairParams(database="summer", query="winter")])
+    s = split.split_dataset(Dataset(traversals=travs), sp)
+    for region, n in (("test", 190), ("val", 90)):
+        paper, whole = s.pair("summer@region", "winter", region), s.pair("summer", "winter", region)
+        assert paper.name == "summer@region__winter" and len(paper.database) == n == paper.n_queries
+        assert set(paper.database.frames) == set(paper.query.frames)  # the same stretch of the journey
+        assert len(whole.database) == 1000 and whole.n_queries == n
+        # the same correct frames, as far as they lie in the region (numbered in each database's own rows)
+        inside = set(paper.database.frames)
+        assert all(np.array_equal(paper.database.frames[a], [f for f in whole.database.frames[b] if f in inside])
+                   for a, b in zip(paper.positives, whole.positives))
+    assert s.validation_pair("summer@region", "winter").region == "val"
+    t1 = split.table1(s, "train journey")
+    assert list(t1["Reference images"]) == ["the val region only (the paper's Nordland protocol)",
+                                            "the test region only (the paper's Nordland protocol)", "whole traversal", "whole traversal"]
+    assert t1["Dataset"].iloc[0] == "dbSummer vs. qWinter (same region)"
+    split.save(s, tmp_path)
+    back = split.load(tmp_path).pair("summer@region", "winter", "test")
+    assert back.database.images == s.pair("summer@region", "winter", "test").database.images
+
+
 def test_save_and_load_round_trip(robotcar_split, tmp_path):
     s, _ = robotcar_split
     split.save(s, tmp_path)

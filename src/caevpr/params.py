@@ -130,8 +130,24 @@ class Shares(_Section):
 
 
 class PairParams(_Section):
+    """One evaluation pair. `database: summer` matches the queries against the whole summer traversal
+    (RobotCar's protocol); `database: summer@region` against its frames of the query's own region only (the
+    paper's Nordland: 1415 reference frames against 1415 queries of the same stretch)."""
+
     database: str = Field(min_length=1)
     query: str = Field(min_length=1)
+
+    @property
+    def database_traversal(self) -> str:
+        return self.database.removesuffix(REGION_DATABASE)
+
+    @property
+    def name(self) -> str:
+        """The pair's name: its folder under reports/eval/, its key in report.paper_datasets."""
+        return f"{self.database}__{self.query}"
+
+
+REGION_DATABASE = "@region"  # split.pairs[*].database suffix: the database is the query region's frames only
 
 
 class SplitParams(_Section):
@@ -337,19 +353,26 @@ class Params(_Section):
         if self.split.reference is not None and self.split.reference not in main:
             raise ValueError(f"split.reference={self.split.reference!r} is not in data.traversals {main}")
         for i, p in enumerate(self.split.pairs):
-            for role in ("database", "query"):
-                if getattr(p, role) not in names:
+            for role, name in (("database", p.database_traversal), ("query", p.query)):
+                if name not in names:
                     raise ValueError(
                         f"split.pairs[{i}].{role}={getattr(p, role)!r} is not in data.traversals or data.test_datasets[*].traversals {names}"
+                        + (f" (a database may end in {REGION_DATABASE}: the query region's frames only)" if role == "database" else "")
                     )
-            if p.database == p.query:
-                raise ValueError(f"split.pairs[{i}] uses {p.database!r} as both database and query")
-            if dataset_of[p.database] != dataset_of[p.query]:
+            db = p.database_traversal
+            if db == p.query:
+                raise ValueError(f"split.pairs[{i}] uses {db!r} as both database and query")
+            if dataset_of[db] != dataset_of[p.query]:
                 raise ValueError(
-                    f"split.pairs[{i}] matches {p.query!r} ({dataset_of[p.query]}) against {p.database!r} "
-                    f"({dataset_of[p.database]}); a pair's traversals must come from the same dataset"
+                    f"split.pairs[{i}] matches {p.query!r} ({dataset_of[p.query]}) against {db!r} "
+                    f"({dataset_of[db]}); a pair's traversals must come from the same dataset"
                 )
-        pair_names = [f"{p.database}__{p.query}" for p in self.split.pairs]
+            if p.database != db and dataset_of[db] != "data":
+                raise ValueError(f"split.pairs[{i}].database={p.database!r}: an evaluation-only dataset has no regions; "
+                                 f"use {db!r} (its whole traversal)")
+        pair_names = [p.name for p in self.split.pairs]
+        if len(set(pair_names)) < len(pair_names):
+            raise ValueError(f"split.pairs names a pair twice: {pair_names}")
         for k in self.report.paper_datasets:
             if k not in pair_names:
                 raise ValueError(f"report.paper_datasets names {k!r}, which is not a pair of split.pairs {pair_names}")

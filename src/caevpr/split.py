@@ -38,8 +38,9 @@ class Split:
     how: str = ""  # how the regions were made (shown by the split notebook; not saved)
 
     def pair(self, database: str, query: str, region: str = "test") -> EvalPair:
+        """The pair of split.pairs (`database` as configured: `summer`, or `summer@region`) and region."""
         for p in self.pairs:
-            if p.database.name == database and p.query.name == query and p.region == region:
+            if p.name == f"{database}__{query}" and p.region == region:
                 return p
         raise KeyError(f"no {region} pair with database {database!r} and query {query!r}")
 
@@ -47,7 +48,7 @@ class Split:
         """The validation pair of a configured pair (its query traversal's validation region against the same
         database); None for a pair of an evaluation-only dataset, whose rivals are chosen on the training
         dataset's first validation pair (report.validation_sources)."""
-        return next((p for p in self.pairs if (p.database.name, p.query.name, p.region) == (database, query, "val")), None)
+        return next((p for p in self.pairs if (p.name, p.region) == (f"{database}__{query}", "val")), None)
 
     def in_region(self, name: str, region: str) -> Traversal:
         """The images of traversal `name` that lie in `region` (e.g. the training images)."""
@@ -187,15 +188,18 @@ def _ground_truth_for(ground_truth, database: str, query: str):
 def make_pairs(traversals: dict[str, Traversal], regions: dict[str, np.ndarray], pairs, radius_m: float,
                frame_window, ground_truth=(), test_only=frozenset(), environment=None) -> list[EvalPair]:
     """For each configured (database, query): a val and a test pair, queries from that region (test only for
-    evaluation-only datasets). Correct matches: an explicit matrix where the dataset has one, else within
-    `radius_m` metres where both traversals have positions, else within `frame_window` frames."""
+    evaluation-only datasets); the database is the whole traversal, or with `database: <name>@region` only its
+    images of the same region (the paper's Nordland protocol). Correct matches: an explicit matrix where the
+    dataset has one, else within `radius_m` metres where both traversals have positions, else within
+    `frame_window` frames."""
     out = []
     environment = environment or {}
     for p in pairs:
-        db, q = traversals[p.database], traversals[p.query]
-        gt = _ground_truth_for(ground_truth, db.name, q.name)
+        whole, q = traversals[p.database_traversal], traversals[p.query]
+        gt = _ground_truth_for(ground_truth, whole.name, q.name)
         for region in ("test",) if q.name in test_only else EVAL_REGIONS:
-            name = f"{db.name}__{q.name}"
+            name = p.name
+            db = whole if p.database == whole.name else whole.subset(regions[whole.name] == region)
             in_region = regions[q.name] == region
             if not in_region.any():
                 raise ValueError(
@@ -203,7 +207,8 @@ def make_pairs(traversals: dict[str, Traversal], regions: dict[str, np.ndarray],
                     f"lower split.buffer_m or raise split.shares.{region}"
                 )
             queries = q.subset(in_region)
-            meta = {"label": pair_label(db, q), "environment": environment.get(q.name, "")}
+            meta = {"label": pair_label(db, q) + ("" if db is whole else " (same region)"), "environment": environment.get(q.name, ""),
+                    "database images": "whole traversal" if db is whole else f"the {region} region only (the paper's Nordland protocol)"}
             if gt is not None:
                 out.append(EvalPair.from_matrix(name, db, queries, gt.restricted(db, queries), region=region, meta=meta))
             elif db.positions is not None and q.positions is not None:
@@ -335,6 +340,7 @@ def table1(split: Split, environment: str) -> pd.DataFrame:
                 "Queries from": p.region,
                 "Environment": p.meta.get("environment") or environment,
                 "Reference": f"{len(p.database)} ({p.database.condition})",
+                "Reference images": p.meta.get("database images", "whole traversal"),
                 "Query": f"{p.n_queries} ({p.query.condition})",
                 "Correct if": p.criterion,
                 "Queries dropped (no positive)": p.dropped,
@@ -381,6 +387,9 @@ def save(split: Split, folder: str | Path) -> None:
             "environment": p.meta.get("environment", ""),
             "region": p.region,
             "database": p.database.name,
+            "database images": p.meta.get("database images", "whole traversal"),
+            "database_rows": None if len(p.database) == len(split.traversals[p.database.name]) else
+            [row_of[p.database.name][img] for img in p.database.images],
             "query": p.query.name,
             "criterion": p.criterion,
             "dropped": p.dropped,
@@ -414,16 +423,20 @@ def load(folder: str | Path) -> Split:
     pairs = []
     for d in json.loads((folder / PAIRS_JSON).read_text()):
         q = traversals[d["query"]].subset(np.asarray(d["query_rows"], dtype=np.int64))
+        db = traversals[d["database"]]
+        if d.get("database_rows") is not None:
+            db = db.subset(np.asarray(d["database_rows"], dtype=np.int64))
         pairs.append(
             EvalPair(
                 name=d["name"],
-                database=traversals[d["database"]],
+                database=db,
                 query=q,
                 positives=tuple(np.asarray(p, dtype=np.int64) for p in d["positives"]),
                 region=d["region"],
                 dropped=d["dropped"],
                 criterion=d["criterion"],
-                meta={"label": d["label"], "environment": d.get("environment", "")},
+                meta={"label": d["label"], "environment": d.get("environment", ""),
+                      "database images": d.get("database images", "whole traversal")},
             )
         )
     return Split(traversals=traversals, regions=regions, pairs=pairs)
