@@ -81,6 +81,7 @@ evaluate:                    # every descriptor scored on every test pair (one D
   gem_p: 3.0
   pca_dims: [256, 1024]      # PCA and PCA-whitening fitted on training maps (capped at their rank, N - 1)
   equal_dim: true            # and at every trained CAE's dimension: baselines of exactly the CAE's size
+  whiten_caes: true          # beyond the paper: each c1 CAE's codes PCA-whitened (fitted on its training-region codes), at its size and 1024
   netvlad: null              # path of a Pitts30k NetVLAD checkpoint (OpenIBL); null: reported as not available
 
 report:

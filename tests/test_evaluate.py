@@ -265,3 +265,23 @@ def test_every_seed_of_a_configuration_is_its_own_method_of_one_group():
     assert [m.seed for m in caes] == [43, 7] and {m.group for m in caes} == {"cae efficientnet_lite0 128-128-32_c1"}
     assert {m.label for m in caes} == {"OursE 128-128-32 c1 (1024-d)"} and {m.shape for m in caes} == {"128-128-32_c1"}
     assert MT.pca_dimensions(P, "efficientnet_lite0") == [256, 1024]  # the CAEs' 1024 once
+
+
+def test_every_c1_cae_is_also_listed_with_its_codes_whitened_at_its_size_and_1024():
+    """OursA + whitening (issue 43, beyond the paper): per c1 CAE and seed, its codes PCA-whitened at its own
+    dimension and at 1024; grouped over seeds like the CAE, never a c2 one, and off with evaluate.whiten_caes."""
+    from caevpr import params
+
+    raw = yaml.safe_load((ROOT / "params.yaml").read_text())
+    raw["train"].update(d3=[32, 128], seeds=[43, 7], variants=["c1", "c2"])
+    P = params.parse(raw, "params.yaml")
+    white = [m for m in MT.listed(P)[0] if m.kind == "cae_whiten"]
+    assert [m.name for m in white] == [f"cae_whiten efficientnet_lite0 128-128-{d3}_c1_s{s}+w{d}"
+                                       for d3, s, d in ((32, 43, 1024), (32, 7, 1024), (128, 43, 1024), (128, 43, 4096),
+                                                        (128, 7, 1024), (128, 7, 4096))]
+    m = white[3]
+    assert (m.cae_config, m.seed, m.dim) == ("efficientnet_lite0_128-128-128_c1_s43", 43, 4096)
+    assert m.group == "cae_whiten efficientnet_lite0 128-128-128_c1+w4096" and m.shape == "128-128-128_c1+w4096"
+    assert m.label == "OursE 128-128-128 c1 + whitening (4096-d)" and m.curve_label.endswith(" seed 43")
+    raw["evaluate"]["whiten_caes"] = False
+    assert not [m for m in MT.listed(params.parse(raw, "params.yaml"))[0] if m.kind == "cae_whiten"]

@@ -61,13 +61,16 @@ def map_fn(method: Method, ctx: Context) -> Callable[[np.ndarray], np.ndarray]:
         model = ctx.caes[method.config]
         device = next(model.parameters()).device
         return lambda m: model.describe(torch.from_numpy(m).float().to(device)).cpu().numpy()
+    if method.kind == "cae_whiten":
+        codes, pca = map_fn(Method("cae", method.backbone, 0, config=method.cae_config), ctx), ctx.pcas[("cae", method.config)]
+        return lambda m: pca.project(codes(m), whiten=True).astype(np.float32)
     if method.kind == "netvlad":
         pca = ctx.pcas[("vgg16", "netvlad")]
         return lambda m: pca.project(ctx.netvlad(torch.from_numpy(m).float()).numpy(), whiten=True)
     raise ValueError(f"method {method.name!r} cannot be computed here")
 
 
-CHUNK = {"cae": 256, "netvlad": 64}  # maps per batch where the default chunk would take too much memory
+CHUNK = {"cae": 256, "cae_whiten": 256, "netvlad": 64}  # maps per batch where the default chunk would take too much memory
 
 
 def descriptors(method: Method, ctx: Context, traversal) -> retrieval.Descriptors:
@@ -257,9 +260,12 @@ def write_results(pair: EvalPair, results: list[MethodResult], unavailable: list
         Path(tmp).write_text(json.dumps(flat, indent=1))
 
 
-def load_context(P, available: list[Method], features_dir, baselines_dir, models_dir, store_names) -> tuple[Context, list[Method]]:
+def load_context(P, available: list[Method], features_dir, baselines_dir, models_dir, store_names,
+                 split=None) -> tuple[Context, list[Method]]:
     """Open what the methods need; returns the context and the methods with their actual dimensions (a PCA
-    fitted on fewer training maps than asked has as many components as maps)."""
+    fitted on fewer training maps than asked has as many components as maps). A whitened CAE's PCA is fitted
+    here, on the CAE's descriptors of the `split`'s training region (a few seconds per CAE: its codes of the
+    training maps), since it depends on the trained CAE, which the baselines stage does not read."""
     from dataclasses import replace
 
     from .features import open_stores
@@ -285,5 +291,18 @@ def load_context(P, available: list[Method], features_dir, baselines_dir, models
             m = replace(m, dim=ctx.pcas[("vgg16", "netvlad")].dim)
         elif m.kind == "cae":
             ctx.caes[m.config] = load_model(Path(models_dir) / m.config / LAST, shape)
+        elif m.kind == "cae_whiten":
+            if split is None:
+                raise ValueError(f"{m.name}: fitting a whitened CAE needs the split (load_context(..., split=...))")
+            from .train import region_set
+
+            if m.cae_config not in ctx.caes:
+                ctx.caes[m.cae_config] = load_model(Path(models_dir) / m.cae_config / LAST, shape)
+            codes = map_fn(Method("cae", m.backbone, 0, config=m.cae_config), ctx)
+            maps = region_set(split, ctx.stores[m.backbone], "train")
+            started = time.perf_counter()
+            ctx.pcas[("cae", m.config)] = baselines.fit_pca(maps, m.dim, transform=codes)
+            m = replace(m, dim=ctx.pcas[("cae", m.config)].dim)
+            note(f"evaluate: {m.label} fitted on {len(maps)} training maps ({time.perf_counter() - started:.0f} s)")
         out.append(m)
     return ctx, distinct(out)

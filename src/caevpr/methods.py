@@ -22,25 +22,38 @@ class Method:
     kind: str
     backbone: str
     dim: int = 0
-    config: str = ""  # CAE configuration name (efficientnet_lite0_128-128-128_c1), or a PCA's requested dimension
+    config: str = ""  # CAE configuration name (efficientnet_lite0_128-128-128_c1_s43), a PCA's requested dimension,
+    # or for cae_whiten the CAE's name and the whitening's requested dimension (efficientnet_lite0_..._s43+w1024)
     missing: str = ""  # what an unavailable method needs
 
     @property
+    def trained(self) -> bool:
+        """A CAE, or what is computed from one (its whitened codes)."""
+        return self.kind in ("cae", "cae_whiten")
+
+    @property
+    def cae_config(self) -> str:
+        """The trained CAE's configuration name (without a whitening's `+w<dim>`)."""
+        return self.config.split("+", 1)[0]
+
+    @property
     def name(self) -> str:
-        detail = self.config[len(self.backbone) + 1:] if self.kind == "cae" else self.config
+        detail = self.config[len(self.backbone) + 1:] if self.trained else self.config
         return " ".join(x for x in (self.kind, self.backbone, detail) if x)
 
     @property
     def shape(self) -> str:
-        """A CAE's widths and variant (`128-128-128_c1`, without its seed); a PCA's or projection's dimension."""
-        if self.kind != "cae":
+        """A CAE's widths and variant (`128-128-128_c1`, without its seed; `128-128-128_c1+w1024` for its whitened
+        codes); a PCA's or projection's dimension."""
+        if not self.trained:
             return self.config
-        return self.config[len(self.backbone) + 1:].rsplit("_s", 1)[0]
+        base, plus, whitening = self.config[len(self.backbone) + 1:].partition("+")
+        return base.rsplit("_s", 1)[0] + plus + whitening
 
     @property
     def seed(self) -> int | None:
         """The training seed of a CAE (`..._s43`); None for methods with nothing trained."""
-        return int(self.config.rsplit("_s", 1)[1]) if self.kind == "cae" else None
+        return int(self.cae_config.rsplit("_s", 1)[1]) if self.trained else None
 
     @property
     def group(self) -> str:
@@ -51,9 +64,10 @@ class Method:
     @property
     def label(self) -> str:
         """The paper's naming: OursA / OursV (OursE for EfficientNet-Lite), the backbone name for raw maps."""
-        if self.kind == "cae":
-            widths, variant = self.shape.split("_", 1)
-            return f"Ours{LETTER.get(self.backbone, 'E')} {widths} {variant} ({self.dim}-d)"
+        if self.trained:
+            widths, variant = self.shape.split("+")[0].split("_", 1)
+            whitened = " + whitening" if self.kind == "cae_whiten" else ""
+            return f"Ours{LETTER.get(self.backbone, 'E')} {widths} {variant}{whitened} ({self.dim}-d)"
         names = {"raw": "raw", "gem": "GeM", "max": "max-pool", "avg": "avg-pool", "pca": "PCA",
                  "pca_whiten": "PCA-whitened", "pca_whiten_reg": "PCA-whitened, OAS-shrunk", "netvlad": "NetVLAD", "rp": "random projection"}
         return f"{self.backbone} {names[self.kind]} ({self.dim}-d)" if self.dim else f"{self.backbone} {names[self.kind]}"
@@ -61,7 +75,7 @@ class Method:
     @property
     def curve_label(self) -> str:
         """The label and a CAE's seed: `dvc plots show` draws one curve per label, so each trained model has its own."""
-        return f"{self.label} seed {self.seed}" if self.kind == "cae" else self.label
+        return f"{self.label} seed {self.seed}" if self.trained else self.label
 
 
 def cae_methods(P, backbone: str) -> list[Method]:
@@ -81,6 +95,17 @@ def cae_methods(P, backbone: str) -> list[Method]:
         gh, gw = encoder_grids((h, w), plan_for((h, w), v))[-1]
         out.append(Method("cae", backbone, d3 * gh * gw, config=TrainConfig(*run).name))
     return out
+
+
+WHITENED_CAE_DIM = 1024  # besides its own dimension, every c1 CAE's codes are PCA-whitened to this one
+
+
+def whitened_caes(caes: list[Method]) -> list[Method]:
+    """"OursA + whitening" (beyond the paper): the codes of every c1 CAE PCA-whitened, as NetVLAD always is before it
+    is compared, by a PCA fitted on the CAE's descriptors of the training region, at the CAE's dimension and at
+    WHITENED_CAE_DIM where that is smaller (evaluate.load_context fits them)."""
+    return [Method("cae_whiten", m.backbone, d, config=f"{m.config}+w{d}") for m in caes if m.shape.endswith("_c1")
+            for d in sorted({m.dim, min(m.dim, WHITENED_CAE_DIM)})]
 
 
 def headline_order(shape: str, dim: int) -> tuple[bool, int]:
@@ -121,6 +146,8 @@ def listed(P) -> tuple[list[Method], list[Method]]:
         if ep.equal_dim:  # a Gaussian random projection at every CAE's size (nothing to fit)
             out += [Method("rp", bp.name, d, config=str(d)) for d in sorted({m.dim for m in cae_methods(P, bp.name)})]
         out += cae_methods(P, bp.name)
+        if ep.whiten_caes:
+            out += whitened_caes(cae_methods(P, bp.name))
     vgg = next((b for b in fp.backbones if b.name == "vgg16"), None)
     if ep.netvlad is None:
         missing.append(Method("netvlad", "vgg16", NETVLAD_DIM,

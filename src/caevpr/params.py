@@ -314,6 +314,8 @@ class EvaluateParams(_Section):
     gem_p: float = Field(default=3.0, gt=0.0, le=100.0)
     pca_dims: list[int] = Field(default_factory=list, description="PCA and PCA-whitening to these dimensions")
     equal_dim: bool = Field(default=True, description="also PCA and PCA-whitening at every trained CAE's dimension")
+    whiten_caes: bool = Field(default=True, description="also every c1 CAE's codes PCA-whitened (fitted on its training-region "
+                                                        "descriptors) at its dimension and at 1024 (beyond the paper)")
     netvlad: str | None = Field(default=None, description="a Pitts30k NetVLAD checkpoint (OpenIBL); null: row reported as not available")
 
     @field_validator("recall_at", "pca_dims")

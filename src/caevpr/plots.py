@@ -18,7 +18,7 @@ REGION_COLOURS = {"train": "tab:red", "val": "tab:blue", "test": "tab:green", "b
 # one colour per method family in every figure (the CAE's c2 variants their own); members of a family (PCA at
 # several dimensions, CAEs of several sizes) get shades of it, and backbones their own line style
 FAMILY_COLOURS = {"raw": "black", "gem": "tab:brown", "max": "tab:gray", "avg": "tab:olive", "pca": "tab:blue",
-                  "pca_whiten": "tab:orange", "pca_whiten_reg": "tab:green", "rp": "tab:purple", "netvlad": "tab:cyan", "cae": "tab:red",
+                  "pca_whiten": "tab:orange", "pca_whiten_reg": "tab:green", "rp": "tab:purple", "netvlad": "tab:cyan", "cae": "tab:red", "cae_whiten": "darkred",
                   "cae c2": "tab:pink"}
 LINE_STYLES = ("-", "--", ":", "-.")
 

@@ -207,7 +207,7 @@ def figure5(results: dict[str, PairResults], title: str) -> plt.Figure:
     style = _styles(s)
     fig, axes = plt.subplots(1, len(results), figsize=(4.2 * len(results), 3.6), squeeze=False, sharey=True)
     for ax, (name, r) in zip(axes[0], results.items()):
-        here = s[s["pair"] == name].copy()
+        here = s[(s["pair"] == name) & (s["kind"] != "cae_whiten")].copy()  # (beyond the paper: Table 3 has them)
         here["variant"] = np.where(here["kind"] == "cae", here["shape"].str.split("_", n=1).str[-1], "")
         for (kind, b, v), g in here[here["kind"].isin(SWEPT)].groupby(["kind", "backbone", "variant"], sort=False):
             g = g.sort_values("dim")
