@@ -48,7 +48,13 @@ def test_publishes_the_tables_figures_metrics_and_provenance_as_the_run_wrote_th
         row = next(line for line in readme.splitlines() if line.startswith(f"| {p.stem} "))
         assert json.loads(p.read_text())["cpu"] in row
         seconds = json.loads((run / "reports" / f"{p.stem}.ipynb").read_text())["metadata"]["papermill"]["duration"]
-        assert row.rstrip(" |").endswith(f"{seconds:.0f}")
+        cells = [c.strip() for c in row.strip(" |").split("|")]
+        assert cells[3] == f"{seconds:.0f}", row
+        if p.stem.startswith("03_train_"):  # what the seconds measure: the epochs trained, from the history
+            epochs = int(yaml.safe_load((run / "params.yaml").read_text())["train"]["epochs"])
+            assert cells[4].startswith(f"{epochs} epochs, ") or cells[4].startswith(f"reloaded a finished checkpoint; its {epochs} epochs"), row
+        elif p.stem == "02_features":
+            assert cells[4] in ("computed the stores",) or cells[4].startswith("reopened "), row
 
 
 def test_a_stage_whose_provenance_names_its_commit_shows_it(run, tmp_path):

@@ -49,6 +49,29 @@ class Stage:
     commit: str
     machine: str
     seconds: float | None
+    measures: str = ""  # what the seconds are: the work done, or a reuse of work done before
+
+
+def what_ran(reports: Path, notebook: str, seconds: float | None) -> str:
+    """What a stage notebook's seconds measure: a training stage that took up a finished checkpoint only reloads it
+    (its epochs' own seconds, from the per-epoch history, are given beside), a features stage that found complete
+    stores only reopens them."""
+    rendered = reports / f"{notebook}.ipynb"
+    text = rendered.read_text() if rendered.is_file() else ""
+    if notebook.startswith("03_train_"):
+        history = reports / "train" / f"{notebook.removeprefix('03_train_')}.csv"
+        if not history.is_file():
+            return ""
+        h = pd.read_csv(history)
+        trained = float(h["seconds"].sum())
+        epochs = int(h["epoch"].max())
+        if seconds is not None and seconds < 0.5 * trained:
+            return f"reloaded a finished checkpoint; its {epochs} epochs took {trained:.0f} s in earlier pieces"
+        return f"{epochs} epochs, {trained:.0f} s of them training"
+    if notebook == "02_features":
+        reused = text.count("reusing complete store")
+        return f"reopened {reused} complete stores made earlier" if reused else "computed the stores"
+    return "computed here"
 
 
 def locked_outs(run: Path) -> dict[str, str]:
@@ -76,7 +99,7 @@ def stages(reports: Path) -> list[Stage]:
             notebook=f.stem,
             commit=describe_commit(prov) if "commit" in prov else "not recorded (provenance before it named commits)",
             machine=machine.label(prov), seconds=duration(rendered) if rendered.is_file() else None))
-    return out
+    return [Stage(s.notebook, s.commit, s.machine, s.seconds, what_ran(reports, s.notebook, s.seconds)) for s in out]
 
 
 def selected(run: Path) -> list[tuple[Path, str]]:
@@ -112,15 +135,17 @@ def verify(run: Path, files: list[tuple[Path, str]]) -> None:
 def readme(name: str, source: str, runs: list[Stage]) -> str:
     """The publication's README: where it came from, each stage's commit, machine and seconds, its files."""
     table = pd.DataFrame([{"stage notebook": s.notebook, "commit": s.commit, "machine": s.machine,
-                           "seconds": "–" if s.seconds is None else f"{s.seconds:.0f}"} for s in runs])
+                           "seconds": "–" if s.seconds is None else f"{s.seconds:.0f}", "what the seconds measure": s.measures}
+                          for s in runs])
     lines = [
         f"# {name}: a published run",
         "",
         f"Published by `python -m caevpr.publish {source} {name}` from that run's `reports/`: every file here is a",
         "stage output whose md5 equals the one in the run's `dvc.lock` (copied here with `params.yaml`). Each stage's",
         "provenance names the commit and machine of the stage's last run; a stage that resumed a checkpoint made",
-        "earlier (the training) names where it finished. Figure 1 and the rendered notebooks show the dataset's images",
-        "and are not published.",
+        "earlier (the training) names where it finished, and the last column says what its seconds measure (a stage",
+        "that reopened earlier work takes seconds; the earlier work's own time is given where it is recorded).",
+        "Figure 1 and the rendered notebooks show the dataset's images and are not published.",
         "",
         table.to_markdown(index=False),
         "",
