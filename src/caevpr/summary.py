@@ -1,5 +1,6 @@
 """The run in a few lines: per pair the CAE against its raw map and its PCA rival (chosen on validation queries,
-report.pca_rival), R@1 and AP with 95% block-bootstrap intervals and the paper's value where the pair is one of its datasets, then the claims' verdicts and
+report.pca_rival), R@1 and AP with 95% block-bootstrap intervals and the paper's value where the pair is one of
+its datasets, then the claims' verdicts and
 where the full results are. Printed at the end of the report stage (on the terminal that ran `dvc repro`),
 shown at the top of the landing page and written as `reports/tables/headline.md` (the README's headline of a
 published run), from the same saved results.
