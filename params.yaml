@@ -19,7 +19,7 @@ demo:                        # the synthetic smoke-test town (not a benchmark)
   block_m: 80.0
   street_m: 14.0             # kerb to kerb plus sidewalks
   route_m: 2000.0            # length of the route driven by every traversal
-  frame_m: 10.0              # metres between rendered frames (4 x 206 frames: the default run fits in 15 min on 2 cores)
+  frame_m: 10.0              # metres between rendered frames (4 x 206 frames; the run's time on 2 cores: docs/benchmarks.md)
   width: 640                 # the paper's input resolution
   height: 480
   gps_noise_m: 1.5           # slowly drifting GPS error of each traversal

@@ -109,7 +109,9 @@ def test_evaluation_and_report_from_saved_results(tmp_path):
     methods = [MT.Method("raw", "synthetic", 8 * 16 * 12), MT.Method("gem", "synthetic", 8),
                MT.Method("pca_whiten", "synthetic", 4, config="4"), MT.Method("pca_whiten_reg", "synthetic", 4, config="4"),
                MT.Method("cae", "synthetic", 4, config=CFG.name)]
-    results = [E.evaluate_method(m, ctx, pair, (1, 5, 10), keep=3, bins=20) for m in methods]
+    val_pair = split.validation_pair("day", "night")
+    assert val_pair.region == "val" and split.validation_pair("night", "day") is None
+    results = [E.evaluate_method(m, ctx, pair, (1, 5, 10), keep=3, bins=20, validation_pair=val_pair) for m in methods]
     raw = results[0]
     assert raw.recall[1] > 0.9  # the synthetic places are easy for the raw map
     assert raw.distances.true_counts.sum() == sum(len(p) for p in pair.positives)
@@ -118,10 +120,10 @@ def test_evaluation_and_report_from_saved_results(tmp_path):
     plan = E.block_plan(results, pair)
     assert plan.window == 3 and plan.block >= 3  # frames +-1: three correct database images per query
     E.add_intervals(results, plan, (1, 5, 10))
-    val_pair = split.validation_pair("day", "night")
-    assert val_pair.region == "val" and split.validation_pair("night", "day") is None
-    validation = E.validate(methods, ctx, val_pair, (1, 5, 10))
-    assert set(validation) == {m.name for m in methods} and all(0 <= v["AP"] <= 1 for v in validation.values())
+    validation = {r.method.name: r.validation for r in results}
+    assert all(0 <= v["AP"] <= 1 for v in validation.values())
+    for m, r in zip(methods, results):  # the test pair's database descriptors, reused: as if made afresh
+        assert r.validation == pytest.approx(E.validate(m, ctx, val_pair, (1, 5, 10)))
     E.write_results(pair, results, missing, tmp_path / "eval" / pair.name, tmp_path / "plots" / pair.name,
                     tmp_path / "metrics.json", plan=plan, validation=validation, validation_pair=val_pair)
     pr = pd.read_csv(tmp_path / "plots" / pair.name / E.PR_FILE)  # one file, every method: one chart in dvc plots

@@ -93,6 +93,7 @@ class MethodResult:
     neighbours: retrieval.Neighbours  # top-k per query
     intervals: dict[str, stats.Interval] = field(default_factory=dict)  # "R@1", "AP": 95% block bootstrap (add_intervals)
     first_correct: np.ndarray | None = None  # per query: rank of the first correct match (1-based), 0: none in the top max(recall_at)
+    validation: dict[str, float] | None = None  # R@N and AP on the validation queries (evaluate_method's validation_pair)
 
     @property
     def top1_correct(self) -> np.ndarray:
@@ -131,7 +132,10 @@ def pair_descriptors(method: Method, ctx: Context, pair: EvalPair) -> tuple[retr
     return retrieval.InMemory(z[:len(parts[0][1])]), retrieval.InMemory(z[len(parts[0][1]):])
 
 
-def evaluate_method(method: Method, ctx: Context, pair: EvalPair, recall_at, keep: int, bins: int) -> MethodResult:
+def evaluate_method(method: Method, ctx: Context, pair: EvalPair, recall_at, keep: int, bins: int,
+                    validation_pair: EvalPair | None = None) -> MethodResult:
+    """Score one method on a test pair and, with `validation_pair`, on its validation queries too (`validate`),
+    describing a database both share once."""
     started = time.perf_counter()
     db, q = pair_descriptors(method, ctx, pair)
     nn = retrieval.top_k(q, db, max(max(recall_at), keep), chunk=ctx.chunk)
@@ -145,8 +149,12 @@ def evaluate_method(method: Method, ctx: Context, pair: EvalPair, recall_at, kee
         neighbours=retrieval.Neighbours(nn.index[:, :keep], nn.similarity[:, :keep]),
     )
     n = min(recall_at)
+    if validation_pair is not None:
+        shared = method.kind != "rp" and validation_pair.database.images == pair.database.images
+        result.validation = validate(method, ctx, validation_pair, recall_at, database=db if shared else None)
     note(f"evaluate {pair.name}: {method.label}: R@{n} {result.recall[n]:.3f}, AP {result.pr.ap:.3f} "
-         f"({time.perf_counter() - started:.0f} s)")
+         f"({time.perf_counter() - started:.0f} s)" + ("" if result.validation is None else
+                                                       f"; validation R@{n} {result.validation[f'R@{n}']:.3f}, AP {result.validation['AP']:.3f}"))
     return result
 
 
@@ -175,18 +183,18 @@ def add_intervals(results: list[MethodResult], plan: stats.BlockPlan, recall_at)
         r.intervals["AP"] = stats.ap_interval(r.top1_correct, r.top1_similarity, idx=idx)
 
 
-def validate(methods: list[Method], ctx: Context, pair: EvalPair, recall_at) -> dict[str, dict[str, float]]:
-    """Every method's Recall@N and AP on a validation pair (the validation region's queries against the same
-    whole database): what the report chooses a family's best member (a CAE's PCA rival) by, never the test
-    queries. Only the nearest neighbours are computed (no distances, no intervals)."""
-    out = {}
-    for m in methods:
-        db, q = pair_descriptors(m, ctx, pair)
-        nn = retrieval.top_k(q, db, max(recall_at), chunk=ctx.chunk)
-        out[m.name] = {**{f"R@{n}": v for n, v in metrics.recall_at_n(nn, pair.positives, recall_at).items()},
-                       "AP": metrics.pr_curve(nn, pair.positives).ap}
-        note(f"validate {pair.name}: {m.label}: R@{min(recall_at)} {out[m.name][f'R@{min(recall_at)}']:.3f}, AP {out[m.name]['AP']:.3f}")
-    return out
+def validate(method: Method, ctx: Context, pair: EvalPair, recall_at, database: retrieval.Descriptors | None = None) -> dict[str, float]:
+    """A method's Recall@N and AP on a validation pair (the validation region's queries against the same database,
+    or against the validation region's frames under the paper's protocol): what the report chooses a family's
+    best member (a CAE's PCA rival) by, never the test queries. Only the nearest neighbours are computed (no
+    distances, no intervals); `database`: its descriptors when the test pair already made them."""
+    if database is None:
+        database, q = pair_descriptors(method, ctx, pair)
+    else:
+        q = descriptors(method, ctx, pair.query)
+    nn = retrieval.top_k(q, database, max(recall_at), chunk=ctx.chunk)
+    return {**{f"R@{n}": v for n, v in metrics.recall_at_n(nn, pair.positives, recall_at).items()},
+            "AP": metrics.pr_curve(nn, pair.positives).ap}
 
 
 PR_FILE, DISTANCES_FILE = "pr.csv", "distances.csv"  # under reports/plots/<pair>/
