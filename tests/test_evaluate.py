@@ -124,6 +124,10 @@ def test_evaluation_and_report_from_saved_results(tmp_path):
     assert all(0 <= v["AP"] <= 1 for v in validation.values())
     for m, r in zip(methods, results):  # the test pair's database descriptors, reused: as if made afresh
         assert r.validation == pytest.approx(E.validate(m, ctx, val_pair, (1, 5, 10)))
+    for m in methods[2:4]:  # the PCA codes made once for the PCA kinds: the descriptors map_fn gives, exactly
+        made = E.descriptors(m, ctx, pair.database).values
+        direct = E._chunked(stores["day"], stores["day"].rows(pair.database.images), E.map_fn(m, ctx), ctx.chunk)
+        np.testing.assert_array_equal(made, E.retrieval.l2_normalise(direct))
     E.write_results(pair, results, missing, tmp_path / "eval" / pair.name, tmp_path / "plots" / pair.name,
                     tmp_path / "metrics.json", plan=plan, validation=validation, validation_pair=val_pair)
     pr = pd.read_csv(tmp_path / "plots" / pair.name / E.PR_FILE)  # one file, every method: one chart in dvc plots

@@ -87,11 +87,18 @@ class PCAModel:
         s = oas_shrinkage(self.explained_variance, self.samples)
         return (1 - s) * self.explained_variance + s * self.explained_variance.mean()
 
-    def project(self, maps: np.ndarray, whiten: bool, shrunk: bool = False) -> np.ndarray:
-        z = (_flat_normalised(maps) - self.mean) @ self.components.T
+    def codes(self, maps: np.ndarray) -> np.ndarray:
+        """The maps' coordinates on the components (centred, not yet whitened or normalised)."""
+        return (_flat_normalised(maps) - self.mean) @ self.components.T
+
+    def scale(self, z: np.ndarray, whiten: bool, shrunk: bool = False) -> np.ndarray:
+        """Codes to descriptors: whitened (by the sample or the OAS-shrunk variances) or not, then L2-normalised."""
         if whiten:
             z = z / np.sqrt((self.shrunk_variance() if shrunk else self.explained_variance) + 1e-9)
         return l2_normalise(z)
+
+    def project(self, maps: np.ndarray, whiten: bool, shrunk: bool = False) -> np.ndarray:
+        return self.scale(self.codes(maps), whiten, shrunk)
 
     def save(self, path: str | Path) -> None:
         _save_npz(path, self.mean, self.explained_variance, iter([self.components.T]), self.components.T.shape, self.samples)

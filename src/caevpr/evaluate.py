@@ -34,6 +34,9 @@ class Context:
     netvlad: torch.nn.Module | None = None
     gem_p: float = 3.0
     chunk: int = 1024
+    # one PCA's codes of the traversals described last, (backbone, dim, traversal, images) -> (N, dim): PCA, its
+    # whitening and the regularised one scale the same projection, the costly part for a long map
+    pca_codes: dict[tuple, np.ndarray] = field(default_factory=dict)
 
     def weights(self) -> dict[str, str]:
         """backbone -> the identity of the weights its maps were made with (a SHA-256 for files and folders)."""
@@ -79,6 +82,13 @@ def descriptors(method: Method, ctx: Context, traversal) -> retrieval.Descriptor
     rows = store.rows(traversal.images)
     if method.kind == "raw":
         return retrieval.RawMaps(store, rows)
+    if method.kind in baselines.PCA_KINDS:  # exactly map_fn's projection, made once for the three PCA kinds
+        pca = ctx.pcas[(method.backbone, int(method.config))]
+        key = (method.backbone, int(method.config), traversal.name, traversal.images)
+        if key not in ctx.pca_codes:
+            ctx.pca_codes = {k: v for k, v in ctx.pca_codes.items() if k[:2] == key[:2]}  # one PCA's codes at a time
+            ctx.pca_codes[key] = _chunked(store, rows, pca.codes, ctx.chunk)
+        return retrieval.InMemory(pca.scale(ctx.pca_codes[key], method.kind != "pca", method.kind == "pca_whiten_reg").astype(np.float32))
     return retrieval.InMemory(_chunked(store, rows, map_fn(method, ctx), CHUNK.get(method.kind, ctx.chunk)))
 
 
