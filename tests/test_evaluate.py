@@ -204,6 +204,8 @@ def test_pcas_capped_to_the_same_dimension_are_scored_once():
                        MT.Method("cae", "vgg16", 8, config="b")])
     assert [(m.kind, m.config, m.dim) for m in kept] == [("raw", "", 9), ("pca", "256", 200), ("pca_whiten", "256", 200),
                                                          ("cae", "a", 8), ("cae", "b", 8)]
+    white = [MT.Method("cae_whiten", "vgg16", 547, config=f"vgg16_8-8-8_c1_s43+w{d}") for d in (1024, 4096)]  # both capped
+    assert [m.config for m in MT.distinct(white)] == ["vgg16_8-8-8_c1_s43+w1024"]
     assert len(MT.distinct(asked)) == 6  # uncapped, every dimension is its own descriptor
 
 

@@ -173,10 +173,11 @@ def slug(method_name: str) -> str:
 def distinct(methods: list[Method]) -> list[Method]:
     """The methods without repeats of an earlier one's kind, backbone and actual dimension: PCAs asked for
     at several dimensions above the rank of the training maps (N - 1) are all capped to the same descriptor, which is
-    scored (and tabled) once, under the first dimension asked for."""
+    scored (and tabled) once, under the first dimension asked for; so are a CAE's whitened codes."""
     seen, out = set(), []
     for m in methods:
-        key = (m.kind, m.backbone, m.dim) if m.kind.startswith("pca") else (m.kind, m.backbone, m.config)
+        key = (m.kind, m.backbone, m.dim) if m.kind.startswith("pca") else (m.kind, m.backbone, m.cae_config, m.dim) \
+            if m.kind == "cae_whiten" else (m.kind, m.backbone, m.config)
         if key not in seen:
             seen.add(key)
             out.append(m)
