@@ -76,7 +76,7 @@ class Summary:
     landing: str
 
     def lines(self) -> list[str]:
-        out = ["Summary (R@1 and AP on the test queries, 95% intervals):"]
+        out = ["Summary (R@1 and AP on the test queries, 95% block-bootstrap intervals; PCA rivals chosen on validation queries):"]
         out += [f"  {line}" for p in self.pairs for line in p.lines()] or ["  no CAE was evaluated"]
         counts = pd.Series([v for v, _ in self.verdicts]).value_counts()
         out.append("The paper's claims: " + ", ".join(f"{v} {n}" for v, n in counts.items()))
