@@ -109,6 +109,11 @@ def test_the_papers_nordland_protocol_matches_the_queries_against_their_own_regi
         assert all(np.array_equal(paper.database.frames[a], [f for f in whole.database.frames[b] if f in inside])
                    for a, b in zip(paper.positives, whole.positives))
     assert s.validation_pair("summer@region", "winter").region == "val"
+    # the training validates on the whole-database pair only: adding the paper's protocol changes no training history
+    assert [(p.name, p.region) for p in s.training_validation_pairs()] == [("summer__winter", "val")]
+    alone = split.split_dataset(Dataset(traversals=travs), split_params(
+        reference=None, frame_gap=10, pairs=[params.PairParams(database="summer@region", query="winter")]))
+    assert [p.name for p in alone.training_validation_pairs()] == ["summer@region__winter"]
     t1 = split.table1(s, "train journey")
     assert list(t1["Reference images"]) == ["the val region only (the paper's Nordland protocol)",
                                             "the test region only (the paper's Nordland protocol)", "whole traversal", "whole traversal"]

@@ -50,6 +50,15 @@ class Split:
         dataset's first validation pair (report.validation_sources)."""
         return next((p for p in self.pairs if (p.name, p.region) == (f"{database}__{query}", "val")), None)
 
+    def training_validation_pairs(self) -> list[EvalPair]:
+        """The validation pairs the training reports (Recall@1/5 every few epochs, averaged): each configured pair's
+        validation pair, but of a query traversal matched both ways only the one against the whole database, as the
+        training has always validated (the paper's protocol, `@region`, is scored by the evaluation), so that
+        adding the paper's protocol to a configuration changes no training history."""
+        val = [p for p in self.pairs if p.region == "val"]
+        whole = {p.query.name for p in val if len(p.database) == len(self.traversals[p.database.name])}
+        return [p for p in val if p.query.name not in whole or len(p.database) == len(self.traversals[p.database.name])]
+
     def in_region(self, name: str, region: str) -> Traversal:
         """The images of traversal `name` that lie in `region` (e.g. the training images)."""
         return self.traversals[name].subset(self.regions[name] == region)

@@ -403,7 +403,7 @@ def inputs(P, cfg: TrainConfig, split_dir: str | Path = "data/split", features_d
     s = split.load(split_dir)
     stores = features.open_stores(features_dir, bp, P.features, features.store_names(s, P.features.jitter_copies))
     return Inputs(region_set(s, stores, "train"), region_set(s, stores, "val"),
-                  [p for p in s.pairs if p.region == "val"], stores)
+                  s.training_validation_pairs(), stores)
 
 
 def launch(processes: int, params_path: str, cfg: TrainConfig, split_dir, features_dir, models_dir) -> None:
