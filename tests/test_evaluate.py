@@ -83,6 +83,9 @@ def test_the_regularised_whitening_is_scikit_learns_oas_shrinkage_of_the_pca_cod
     np.testing.assert_allclose(z, want / np.linalg.norm(want, axis=1, keepdims=True), atol=1e-5)
     ratio = pca.explained_variance.max() / pca.explained_variance.min()
     assert pca.shrunk_variance().max() / pca.shrunk_variance().min() < ratio  # the weights of the smallest components are bounded
+    five = BL.fit_pca(maps, 5)  # a whitened CAE's smaller dimensions are the larger fit's first components
+    np.testing.assert_allclose(np.abs(pca.truncated(5).components @ five.components.T), np.eye(5), atol=1e-4)
+    np.testing.assert_allclose(pca.truncated(5).explained_variance, five.explained_variance, rtol=1e-6)
     pca.save(tmp_path / "r.npz")
     assert BL.PCAModel.load(tmp_path / "r.npz").samples == len(maps)
     with pytest.raises(ValueError, match="refit it"):

@@ -168,7 +168,9 @@ def test_table3_has_every_method_for_every_pair_and_netvlad_is_computed(repo):
     every = next(iter(methods))
     for b in BACKBONES:
         assert any(m.startswith(f"{b} raw") for m in every) and any(m.startswith(f"{b} PCA-whitened") for m in every)
-        assert sum(m.startswith(f"Ours{b[0].upper()} 128-128-") for m in every) == 4
+        ours = [m for m in every if m.startswith(f"Ours{b[0].upper()} 128-128-")]
+        assert sum("+ whitening" not in m for m in ours) == 4  # c1 and c2 at two sizes
+        assert sum("+ whitening" in m for m in ours) >= 2  # each c1 CAE's codes whitened (evaluate.whiten_caes)
     netvlad = t3[t3["Method"].str.contains("NetVLAD")]
     assert len(netvlad) == 6 and netvlad[["AP", "R@1", "R@5", "R@10"]].notna().all().all(), netvlad
     assert t3[["AP", "R@1", "R@5", "R@10"]].apply(lambda c: c.between(0, 1)).all().all()

@@ -81,6 +81,10 @@ class PCAModel:
     def dim(self) -> int:
         return len(self.components)
 
+    def truncated(self, k: int) -> "PCAModel":
+        """The first k components: what a fit to k components gives (the exact solver's eigenvectors are nested)."""
+        return PCAModel(self.mean, self.components[:k], self.explained_variance[:k], self.samples)
+
     def shrunk_variance(self) -> np.ndarray:
         if self.samples < 2:
             raise ValueError("this PCA file was written without its number of training maps; refit it (dvc repro baselines)")

@@ -316,11 +316,15 @@ def load_context(P, available: list[Method], features_dir, baselines_dir, models
 
             if m.cae_config not in ctx.caes:
                 ctx.caes[m.cae_config] = load_model(Path(models_dir) / m.cae_config / LAST, shape)
-            codes = map_fn(Method("cae", m.backbone, 0, config=m.cae_config), ctx)
-            maps = region_set(split, ctx.stores[m.backbone], "train")
-            started = time.perf_counter()
-            ctx.pcas[("cae", m.config)] = baselines.fit_pca(maps, m.dim, transform=codes)
+            fit = ("cae", m.cae_config)  # one fit per CAE, to its largest whitening; the smaller are its first components
+            if fit not in ctx.pcas:
+                codes = map_fn(Method("cae", m.backbone, 0, config=m.cae_config), ctx)
+                maps = region_set(split, ctx.stores[m.backbone], "train")
+                started = time.perf_counter()
+                largest = max(x.dim for x in available if x.kind == "cae_whiten" and x.cae_config == m.cae_config)
+                ctx.pcas[fit] = baselines.fit_pca(maps, largest, transform=codes)
+                note(f"evaluate: the codes of {m.cae_config} PCA-fitted on {len(maps)} training maps ({time.perf_counter() - started:.0f} s)")
+            ctx.pcas[("cae", m.config)] = ctx.pcas[fit].truncated(m.dim)
             m = replace(m, dim=ctx.pcas[("cae", m.config)].dim)
-            note(f"evaluate: {m.label} fitted on {len(maps)} training maps ({time.perf_counter() - started:.0f} s)")
         out.append(m)
     return ctx, distinct(out)
