@@ -150,8 +150,8 @@ def test_dvc_plots_show_draws_one_chart_per_pair_and_one_of_every_validation_cur
     methods = json.loads((repo / "reports/eval/night__snow/metrics.json").read_text())["methods"]
     spec = shown["reports/plots/night__snow/pr.csv"][0]["content"]
     assert spec["encoding"]["color"]["field"] == "method"
-    curve_labels = {m["label"] + (f" seed {m['seed']}" if m["kind"] == "cae" else "") for m in methods.values()}
-    assert {d["method"] for d in spec["data"]["values"]} == curve_labels  # one curve per trained CAE, not per group
+    curve_labels = {m["label"] + (f" seed {m['seed']}" if m["kind"] in ("cae", "cae_whiten") else "") for m in methods.values()}
+    assert {d["method"] for d in spec["data"]["values"]} == curve_labels  # one curve per trained CAE (and its whitened codes), not per group
     curves = shown["reports/tables/validation_curves.csv"][0]["content"]["data"]["values"]
     assert {d["configuration"] for d in curves} == {CONFIG} and {float(d["epoch"]) for d in curves} == {0, 1, 2}
 
