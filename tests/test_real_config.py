@@ -97,8 +97,10 @@ def test_every_cae_of_the_configuration_is_scored_and_the_claims_can_be_tested(r
     assert caes == sorted(f"cae {BACKBONE} {c}" for c in (
         "16-16-16_c1_s43", "16-16-16_c1_s44", "16-16-16_c1_s45", "16-16-4_c1_s43", "16-16-2_c2_s43"))
     t3 = pd.read_csv(repo / "reports/tables/table3_results.csv")
-    main = t3[t3["Method"].str.startswith("OursA 16-16-16 c1")]
-    assert len(main) == 4 and (main["seeds"] == 3).all(), main
+    main = t3[t3["Method"].str.startswith("OursA 16-16-16 c1") & ~t3["Method"].str.contains("whitening")]
+    assert len(main) == len(PAIRS) and (main["seeds"] == 3).all(), main
+    whitened = t3[t3["Method"].str.startswith("OursA 16-16-16 c1 + whitening")]  # its codes whitened, three seeds too
+    assert len(whitened) == len(PAIRS) and (whitened["seeds"] == 3).all(), whitened
     claims = pd.read_csv(repo / "reports/tables/claims.csv").set_index("claim")
     assert claims.loc["The c1 encoder beats c2 (Table 2)", "verdict"] != "cannot be tested here"
     assert not claims["evidence"].str.contains("stand-in backbone").any()
