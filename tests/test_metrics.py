@@ -60,3 +60,18 @@ def test_distance_histograms_split_true_and_false_pairs():
     assert h.true_counts.sum() == 2 and h.false_counts.sum() == 4
     assert h.true_mean == pytest.approx(0.0, abs=1e-3) and h.false_mean == pytest.approx(np.sqrt(2), rel=1e-4)
     assert h.gap == pytest.approx(np.sqrt(2), rel=1e-3)
+
+
+def test_recall_beyond_a_database_smaller_than_n_counts_the_whole_database():
+    """A validation region's database under the paper's protocol can hold fewer frames than the largest N: R@N is
+    then the share found anywhere in it; without the database size, too few neighbours is still an error."""
+    import pytest as _pytest
+
+    from caevpr.metrics import recall_at_n
+    from caevpr.retrieval import Neighbours
+
+    nn = Neighbours(np.array([[0, 1, 2], [2, 1, 0]]), np.zeros((2, 3), np.float32))
+    positives = [np.array([2]), np.array([5])]  # the second query's match is not among the 3 images
+    assert recall_at_n(nn, positives, (1, 3, 20), database_size=3) == {1: 0.0, 3: 0.5, 20: 0.5}
+    with _pytest.raises(ValueError, match="needs at least 20 neighbours"):
+        recall_at_n(nn, positives, (1, 20))

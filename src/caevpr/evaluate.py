@@ -153,7 +153,7 @@ def evaluate_method(method: Method, ctx: Context, pair: EvalPair, recall_at, kee
     result = MethodResult(
         first_correct=np.where(hit.any(axis=1), hit.argmax(axis=1) + 1, 0),
         method=method,
-        recall=metrics.recall_at_n(nn, pair.positives, recall_at),
+        recall=metrics.recall_at_n(nn, pair.positives, recall_at, database_size=len(db)),
         pr=metrics.pr_curve(nn, pair.positives),
         distances=retrieval.distance_histograms(q, db, pair.positives, bins=bins, chunk=ctx.chunk),
         neighbours=retrieval.Neighbours(nn.index[:, :keep], nn.similarity[:, :keep]),
@@ -203,7 +203,7 @@ def validate(method: Method, ctx: Context, pair: EvalPair, recall_at, database: 
     else:
         q = descriptors(method, ctx, pair.query)
     nn = retrieval.top_k(q, database, max(recall_at), chunk=ctx.chunk)
-    return {**{f"R@{n}": v for n, v in metrics.recall_at_n(nn, pair.positives, recall_at).items()},
+    return {**{f"R@{n}": v for n, v in metrics.recall_at_n(nn, pair.positives, recall_at, database_size=len(database)).items()},
             "AP": metrics.pr_curve(nn, pair.positives).ap}
 
 

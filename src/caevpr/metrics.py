@@ -16,15 +16,18 @@ def correct_matrix(nn: Neighbours, positives: Sequence[np.ndarray]) -> np.ndarra
     return np.stack([np.isin(row, pos) for row, pos in zip(nn.index, positives)]) if len(positives) else np.zeros((0, nn.index.shape[1]), bool)
 
 
-def recall_at_n(nn: Neighbours, positives: Sequence[np.ndarray], ns: Sequence[int] = (1, 5, 10, 20)) -> dict[int, float]:
-    """Recall@N: the share of queries with a correct match among their N nearest database images."""
+def recall_at_n(nn: Neighbours, positives: Sequence[np.ndarray], ns: Sequence[int] = (1, 5, 10, 20),
+                database_size: int | None = None) -> dict[int, float]:
+    """Recall@N: the share of queries with a correct match among their N nearest database images. With
+    `database_size`, an N beyond a database that small counts every database image (a validation region's
+    database under the paper's protocol can hold fewer than 20 frames)."""
     hit = correct_matrix(nn, positives)
     k = hit.shape[1]
     out = {}
     for n in ns:
-        if n > k:
+        if n > k and not (database_size is not None and k == database_size):
             raise ValueError(f"Recall@{n} needs at least {n} neighbours per query, got {k}")
-        out[n] = float(hit[:, :n].any(axis=1).mean()) if len(hit) else float("nan")
+        out[n] = float(hit[:, :n].any(axis=1).mean()) if len(hit) else float("nan")  # n > k: the whole database
     return out
 
 
