@@ -164,6 +164,35 @@ stages:
       outs: *train_outs
       plots: *train_plots
 
+  train_recipe:                   # the same, for each CAE of train.recipes (its own batch, epochs, colour jitter)
+    foreach: ${train.recipes}
+    do:
+      cmd: >-
+        python -m caevpr.notebook notebooks/03_train.ipynb
+        --suffix _${item.backbone}_${item.d1}-${item.d2}-${item.d3}_${item.variant}_${item.recipe}_s${item.seed}
+        -p backbone ${item.backbone} -p d1 ${item.d1} -p d2 ${item.d2} -p d3 ${item.d3} -p variant ${item.variant}
+        -p seed ${item.seed} -p recipe ${item.recipe}
+      deps: *train_deps
+      params: *train_params
+      outs:
+        - data/models/${item.backbone}_${item.d1}-${item.d2}-${item.d3}_${item.variant}_${item.recipe}_s${item.seed}:
+            persist: true
+        - reports/03_train_${item.backbone}_${item.d1}-${item.d2}-${item.d3}_${item.variant}_${item.recipe}_s${item.seed}.ipynb:
+            cache: false
+        - reports/03_train_${item.backbone}_${item.d1}-${item.d2}-${item.d3}_${item.variant}_${item.recipe}_s${item.seed}.html:
+            cache: false
+        - reports/provenance/03_train_${item.backbone}_${item.d1}-${item.d2}-${item.d3}_${item.variant}_${item.recipe}_s${item.seed}.json:
+            cache: false
+        - reports/figures/train_${item.backbone}_${item.d1}-${item.d2}-${item.d3}_${item.variant}_${item.recipe}_s${item.seed}.pdf:
+            cache: false
+        - reports/metrics/train_${item.backbone}_${item.d1}-${item.d2}-${item.d3}_${item.variant}_${item.recipe}_s${item.seed}.json:
+            cache: false
+        - reports/train/${item.backbone}_${item.d1}-${item.d2}-${item.d3}_${item.variant}_${item.recipe}_s${item.seed}.csv:
+            cache: false
+      plots:
+        - reports/figures/train_${item.backbone}_${item.d1}-${item.d2}-${item.d3}_${item.variant}_${item.recipe}_s${item.seed}.png:
+            cache: false
+
   baselines:
     cmd: python -m caevpr.notebook notebooks/04_baselines.ipynb
     deps:
@@ -190,6 +219,7 @@ stages:
       - train.d3
       - train.variants
       - train.extra
+      - train.recipes
     outs:
       - data/baselines
       - reports/04_baselines.ipynb:
@@ -236,6 +266,7 @@ stages:
         - train.d3
         - train.variants
         - train.extra
+        - train.recipes
       outs:
         - reports/eval/${item.database}__${item.query}:
             cache: false

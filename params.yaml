@@ -70,6 +70,7 @@ train:                       # one CAE per combination of the lists below (a DVC
   device: auto               # cuda when visible, else cpu
   processes: 1               # > 1: DistributedDataParallel under torchrun (one per GPU; SyncBatchNorm on CUDA)
   extra: []                  # CAEs besides the lists' combinations, e.g. [{backbone: ..., d1: 128, d2: 128, d3: 128, variant: c1, seed: 44}]
+  recipes: []                # CAEs with a recipe of their own (one stage each), e.g. the authors' code's: [{recipe: authors, backbone: ..., d1: 128, d2: 128, d3: 128, variant: c1, seed: 43, batch_size: 128, epochs: 50, jitter: true}]
 
 evaluate:                    # every descriptor scored on every test pair (one DVC stage per pair)
   recall_at: [1, 5, 10, 20]  # the paper: 1, 5, 10; the authors' code also 20

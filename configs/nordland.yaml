@@ -72,6 +72,7 @@ train:
   device: auto
   processes: 1               # > 1: DistributedDataParallel under torchrun (the authors trained on several GPUs)
   extra: []                  # CAEs besides the lists' combinations (one stage each), e.g. more seeds of one
+  recipes: []                # CAEs with a recipe of their own (one stage each), e.g. the authors' code's: [{recipe: authors, backbone: ..., d1: 128, d2: 128, d3: 128, variant: c1, seed: 43, batch_size: 128, epochs: 50, jitter: true}]
 
 evaluate:                    # every descriptor scored on every test pair (one DVC stage per pair)
   recall_at: [1, 5, 10, 20]  # the paper: 1, 5, 10; the authors' code also 20

@@ -86,6 +86,7 @@ train:
     - {backbone: alexnet_caffenet, d1: 128, d2: 128, d3: 128, variant: c1, seed: 44}
     - {backbone: alexnet_caffenet, d1: 128, d2: 128, d3: 128, variant: c1, seed: 45}
     - {backbone: alexnet_caffenet, d1: 128, d2: 128, d3: 12, variant: c2, seed: 43}    # 12 x 22 x 32 = 8448-d, the paper's c2 (Table 2)
+  recipes: []                # CAEs with a recipe of their own (one stage each; see params.yaml)
 
 evaluate:
   recall_at: [1, 5, 10, 20]

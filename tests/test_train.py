@@ -177,13 +177,70 @@ def test_nan_loss_stops_naming_the_configuration_and_epoch(tmp_path):
         _run(tmp_path, "nan", _params(), corrupt=True)
 
 
-def test_jittered_copies_join_the_training_set_only(tmp_path):
+def _with_jittered_copies(root: Path, split, stores: dict, k: int) -> dict:
+    """k jittered copies of each traversal's training maps (`<name>~jitter<c>`): copy c adds 1000 * c to the maps,
+    so that a read map says which copy it came from."""
+    out = dict(stores)
+    for name in list(stores):
+        train = split.in_region(name, "train")
+        maps = stores[name].read(stores[name].rows(train.images)).astype(np.float32)
+        for c in range(1, k + 1):
+            out[f"{name}{F.JITTER}{c}"] = _store(root / "features" / f"{name}{F.JITTER}{c}", maps + 1000 * c, list(train.images))
+    return out
+
+
+def test_jittered_copies_stay_out_of_the_plain_training_and_validation_sets(tmp_path):
     split, stores = _world(tmp_path)
-    day = stores["day"]
-    stores["day~jitter1"] = _store(tmp_path / "features" / "day~jitter1", day.read(np.arange(N)).astype(np.float32) + 0.1,
-                                   list(day.images))
-    assert len(T.region_set(split, stores, "train")) == 48 + 24
+    stores = _with_jittered_copies(tmp_path, split, stores, 2)
+    plain = T.region_set(split, stores, "train")
+    assert len(plain) == 48 and all(F.JITTER not in s.path.name for s in plain.stores)
     assert len(T.region_set(split, stores, "val")) == 8
+
+
+def test_the_jitter_draw_shows_each_place_once_per_epoch_in_a_copy_drawn_anew_each_epoch(tmp_path):
+    """The authors' augmentation at a plain epoch's cost (train.JitterDraw): every training place once per epoch, in
+    one of the K cached copies; the copies differ from epoch to epoch, and the same seed draws the same ones."""
+    split, stores = _world(tmp_path)
+    stores = _with_jittered_copies(tmp_path, split, stores, 4)
+    draw = T.jitter_draw(split, stores)
+    plain = T.region_set(split, stores, "train")
+    assert len(draw) == len(plain) == 48 and draw.shape == plain.shape
+    base = plain.read(np.arange(48)).numpy()
+    copies = []
+    for epoch in (1, 2, 3):
+        maps = draw.for_epoch(43, epoch).read(np.arange(48)).numpy()
+        copy = np.rint((maps - base).mean(axis=(1, 2, 3)) / 1000).astype(int)  # which copy each place came from
+        assert set(copy) <= {1, 2, 3, 4}  # never the unjittered map
+        np.testing.assert_allclose(maps, base + 1000 * copy[:, None, None, None], atol=1.0)  # each place once, itself
+        assert np.array_equal(copy - 1, draw.drawn(43, epoch))
+        copies.append(copy)
+    assert not np.array_equal(copies[0], copies[1]) and not np.array_equal(copies[1], copies[2])
+    assert len(set(copies[0])) == 4  # 48 draws use every copy
+    again = T.jitter_draw(split, stores)
+    assert all(np.array_equal(again.drawn(43, e), c - 1) for e, c in zip((1, 2, 3), copies))
+    assert not np.array_equal(again.drawn(44, 1), copies[0] - 1)
+    assert draw.fingerprint() == again.fingerprint() != plain.fingerprint()
+
+
+def test_a_recipe_with_jitter_trains_on_the_drawn_copies_and_resumes_to_the_same_weights(tmp_path):
+    split, stores = _world(tmp_path)
+    stores = _with_jittered_copies(tmp_path, split, stores, 2)
+    cfg = T.TrainConfig("synthetic", 4, 4, 4, recipe="authors")
+    assert cfg.name == "synthetic_4-4-4_c1_authors_s43" and "recipe" not in T.shape_of(CFG)
+    val_pairs = [p for p in split.pairs if p.region == "val"]
+
+    def run(out, epochs):
+        return T.train(cfg, _params(epochs=epochs), T.jitter_draw(split, stores), T.region_set(split, stores, "val"),
+                       val_pairs, stores, tmp_path / out)
+
+    whole = run("whole", 3)
+    run("pieces", 2)
+    run("pieces", 3)
+    for k, v in _weights(tmp_path / "whole").items():
+        assert torch.equal(v, _weights(tmp_path / "pieces")[k]), k
+    plain = T.train(cfg, _params(epochs=3), T.region_set(split, stores, "train"), T.region_set(split, stores, "val"),
+                    val_pairs, stores, tmp_path / "plain")
+    assert whole.summary["train_loss"] != plain.summary["train_loss"]
 
 
 def test_an_evaluation_only_traversal_adds_no_maps_and_does_not_stop_training_sets(tmp_path):

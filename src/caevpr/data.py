@@ -14,6 +14,29 @@ import numpy as np
 IMAGE_FORMATS = ("rgb", "bayer_gbrg")
 
 
+@dataclass(frozen=True)
+class Degradation:
+    """What a traversal's images are turned into before the backbone sees them (`degrade:` of a dataset in
+    params.yaml): grayscale or not, then downscaled to width x height, as the Nordland copy here is (64x32,
+    three equal channels); the features stage then resizes them to its input as it does every image. It makes
+    a full-frame dataset comparable with the thumbnails, and it is part of the feature store's identity."""
+
+    width: int
+    height: int
+    grayscale: bool = True
+
+    @property
+    def label(self) -> str:
+        """`grayscale 64x32` (or `colour 64x32`): in split.csv, the store's index and captions."""
+        return f"{'grayscale' if self.grayscale else 'colour'} {self.width}x{self.height}"
+
+    @classmethod
+    def of_label(cls, label: str) -> "Degradation":
+        colour, size = label.split(" ")
+        width, height = size.split("x")
+        return cls(int(width), int(height), colour == "grayscale")
+
+
 class DatasetError(ValueError):
     """A dataset on disk is missing, empty or inconsistent: the message names the file or folder."""
 
@@ -29,6 +52,7 @@ class Traversal:
     timestamps: np.ndarray | None = None  # (N,) int64 microseconds
     frames: np.ndarray | None = None  # (N,) int64 frame index
     image_format: str = "rgb"
+    degrade: Degradation | None = None  # applied to every image as it is read (images.degraded)
 
     def __post_init__(self):
         n = len(self.images)
@@ -66,6 +90,7 @@ class Traversal:
             timestamps=pick(self.timestamps),
             frames=pick(self.frames),
             image_format=self.image_format,
+            degrade=self.degrade,
         )
 
     def distance_travelled(self) -> np.ndarray:

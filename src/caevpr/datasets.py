@@ -7,6 +7,7 @@ every image of which is a test image. Datasets are only ever read.
 """
 from __future__ import annotations
 
+import dataclasses
 import os
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
@@ -114,6 +115,9 @@ def read_one(params, check_images: bool, skip_unreadable: bool, skipped: dict, w
             f"the traversals" + (", or run the demo stage to generate the default one" if where == "data" else "")
         )
     reading = READERS[params.kind](root, params.traversals)
+    if params.degrade is not None:
+        d = params.degrade.degradation()
+        reading = dataclasses.replace(reading, traversals=[dataclasses.replace(t, degrade=d) for t in reading.traversals])
     if not check_images:
         return reading
     travs, regions = [], {} if reading.regions is not None else None

@@ -28,6 +28,7 @@ from torch.utils.data import DataLoader, Dataset
 from .progress import progress
 
 from .backbones import Backbone
+from .data import Degradation
 from .images import read_image
 from .io import atomic_write, space_for
 
@@ -168,8 +169,9 @@ def precision(fast: bool, device: torch.device) -> str:
 
 
 def identity(backbone: Backbone, images: Sequence[str], image_format: str, shape, height: int, width: int, prec: str,
-             jitter: int = 0, compiled: bool = False) -> dict:
-    """Everything that determines a store's bytes: two stores with equal identities hold the same maps."""
+             jitter: int = 0, compiled: bool = False, degrade: Degradation | None = None) -> dict:
+    """Everything that determines a store's bytes: two stores with equal identities hold the same maps. A store
+    of degraded images (`data.Degradation`) says so; one of images as they are has no such key (as before it)."""
     return {
         "jitter": jitter,
         "version": FORMAT_VERSION,
@@ -183,6 +185,7 @@ def identity(backbone: Backbone, images: Sequence[str], image_format: str, shape
         "dtype": np.dtype(DTYPE).name,
         "shape": [len(images), *shape],
         "image_format": image_format,
+        **({"degrade": degrade.label} if degrade else {}),
         "images": list(images),
     }
 
@@ -203,9 +206,10 @@ def color_jitter(rgb: torch.Tensor, copy: int, i: int) -> torch.Tensor:
 class _Images(Dataset):
     """Decode and resize one image (in a DataLoader worker): (index, uint8 (3, H, W) RGB tensor)."""
 
-    def __init__(self, images: Sequence[str], image_format: str, height: int, width: int, jitter: int = 0):
+    def __init__(self, images: Sequence[str], image_format: str, height: int, width: int, jitter: int = 0,
+                 degrade: Degradation | None = None):
         self.images, self.image_format, self.size = list(images), image_format, [height, width]
-        self.jitter = jitter
+        self.jitter, self.degrade = jitter, degrade
         # imported here, in the process that starts the DataLoader's workers (they inherit it), not with this
         # module: the stages that only read stores would spend 1.5 s on it
         from torchvision.transforms.v2 import functional as TF
@@ -216,7 +220,7 @@ class _Images(Dataset):
         return len(self.images)
 
     def __getitem__(self, i: int):
-        rgb = torch.from_numpy(read_image(self.images[i], self.image_format)).permute(2, 0, 1)
+        rgb = torch.from_numpy(read_image(self.images[i], self.image_format, self.degrade)).permute(2, 0, 1)
         if self.jitter:
             rgb = color_jitter(rgb, self.jitter, i)
         if list(rgb.shape[1:]) != self.size:
@@ -288,13 +292,15 @@ def extract(
     device: str = "auto",
     desc: str = "",
     jitter: int = 0,
+    degrade: Degradation | None = None,
     part: tuple[int, int] | None = None,
 ) -> FeatureStore | None:
     """Make (or reuse, or resume) the store at `path` for `images`; return it once complete.
 
     Batches are fixed ranges of `batch_size` images, so a resumed run computes exactly the batches an
     uninterrupted run would have, and the bytes are the same. `jitter` = k > 0 stores the k-th
-    colour-jittered copy of the images instead (see `color_jitter`). `part` = (i, n): compute only the i-th
+    colour-jittered copy of the images instead (see `color_jitter`); `degrade` turns every image into a thumbnail
+    first (`images.degraded`). `part` = (i, n): compute only the i-th
     of n contiguous ranges of batches into the shared partial store, and publish nothing (returns None);
     several processes or GPUs can so fill one store, and a final call without `part` completes it."""
     path = Path(path)
@@ -306,7 +312,7 @@ def extract(
     shape = output_shape(backbone.name, height, width)
     if min(shape[1:]) < 1:
         raise ValueError(f"features.height x width = {height}x{width} is too small for backbone {backbone.name}")
-    expect = identity(backbone, images, image_format, shape, height, width, prec, jitter, compile)
+    expect = identity(backbone, images, image_format, shape, height, width, prec, jitter, compile, degrade)
     if path.exists():
         try:
             store = open_store(path, expect)
@@ -328,7 +334,7 @@ def extract(
 
     todo = [list(range(b * batch_size, min((b + 1) * batch_size, n))) for b in np.flatnonzero(wanted & ~done)]
     loader = DataLoader(
-        _Images(images, image_format, height, width, jitter), batch_sampler=todo, num_workers=workers,
+        _Images(images, image_format, height, width, jitter, degrade), batch_sampler=todo, num_workers=workers,
         pin_memory=dev.type == "cuda",
     )
     backbone.trunk.to(dev)
@@ -458,7 +464,7 @@ def build(features_params, split, root: str | Path, part: tuple[int, int] | None
             store = extract(
                 backbone, trav.images, path, image_format=trav.image_format, height=fp.height, width=fp.width,
                 batch_size=fp.batch_size, workers=fp.workers, fast=fp.fast, compile=fp.compile, device=fp.device,
-                desc=f"{bp.name} {name}", jitter=jitter, part=part,
+                desc=f"{bp.name} {name}", jitter=jitter, degrade=trav.degrade, part=part,
             )
             seconds = time.perf_counter() - started
             if store is None:

@@ -12,7 +12,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from .data import DatasetError
+from .data import DatasetError, Degradation
 
 # OpenCV names Bayer patterns by the second row's first two pixels, so a GBRG mosaic
 # (row 0: G B G B ..., row 1: R G R G ...) needs its "GR" code; tests/test_robotcar.py checks it.
@@ -33,8 +33,22 @@ def mosaic_gbrg(rgb: np.ndarray) -> np.ndarray:
     return raw
 
 
-def read_image(path: str | Path, image_format: str = "rgb") -> np.ndarray:
-    """Decode one image to an (H, W, 3) uint8 RGB array; raise UnreadableImageError naming the file."""
+def degraded(rgb: np.ndarray, degrade: Degradation) -> np.ndarray:
+    """`rgb` as the degradation says: OpenCV's luma (ITU-R BT.601) in all three channels when grayscale, then
+    shrunk to width x height by pixel-area averaging (INTER_AREA, OpenCV's method for downscaling)."""
+    if degrade.grayscale:
+        rgb = np.repeat(cv2.cvtColor(rgb, cv2.COLOR_RGB2GRAY)[:, :, None], 3, axis=2)
+    return cv2.resize(rgb, (degrade.width, degrade.height), interpolation=cv2.INTER_AREA)
+
+
+def read_image(path: str | Path, image_format: str = "rgb", degrade: Degradation | None = None) -> np.ndarray:
+    """Decode one image to an (H, W, 3) uint8 RGB array, degraded if `degrade` is given (`degraded`); raise
+    UnreadableImageError naming the file."""
+    rgb = _read_rgb(path, image_format)
+    return rgb if degrade is None else degraded(rgb, degrade)
+
+
+def _read_rgb(path: str | Path, image_format: str) -> np.ndarray:
     img = _decode(path, _read_bytes(path))
     if img.dtype != np.uint8:
         img = (img / (np.iinfo(img.dtype).max / 255.0)).astype(np.uint8)

@@ -66,8 +66,10 @@ class Method:
         """The paper's naming: OursA / OursV (OursE for EfficientNet-Lite), the backbone name for raw maps."""
         if self.trained:
             widths, variant = self.shape.split("+")[0].split("_", 1)
+            variant, recipe = _variant_and_recipe(variant)
+            recipe = f", {recipe} recipe" if recipe else ""
             whitened = " + whitening" if self.kind == "cae_whiten" else ""
-            return f"Ours{LETTER.get(self.backbone, 'E')} {widths} {variant}{whitened} ({self.dim}-d)"
+            return f"Ours{LETTER.get(self.backbone, 'E')} {widths} {variant}{recipe}{whitened} ({self.dim}-d)"
         names = {"raw": "raw", "gem": "GeM", "max": "max-pool", "avg": "avg-pool", "pca": "PCA",
                  "pca_whiten": "PCA-whitened", "pca_whiten_reg": "PCA-whitened, OAS-shrunk", "netvlad": "NetVLAD", "rp": "random projection"}
         return f"{self.backbone} {names[self.kind]} ({self.dim}-d)" if self.dim else f"{self.backbone} {names[self.kind]}"
@@ -78,9 +80,17 @@ class Method:
         return f"{self.label} seed {self.seed}" if self.trained else self.label
 
 
+def _variant_and_recipe(rest: str) -> tuple[str, str]:
+    """`c1_authors` -> (`c1`, `authors`): a CAE name's variant and, for a CAE of train.recipes, its recipe."""
+    for v in ("c2_last", "c1", "c2"):
+        if rest == v or rest.startswith(f"{v}_"):
+            return v, rest[len(v) + 1:]
+    return rest, ""
+
+
 def cae_methods(P, backbone: str) -> list[Method]:
-    """Every CAE that `train` trains on `backbone` (its lists' combinations, one per seed, then `train.extra`), with
-    its descriptor dimension at the input size."""
+    """Every CAE that `train` trains on `backbone` (its lists' combinations, one per seed, then `train.extra` and
+    `train.recipes`), with its descriptor dimension at the input size."""
     from .backbones import output_shape
     from .cae import encoder_grids, plan_for
     from .train import TrainConfig

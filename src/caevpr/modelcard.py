@@ -84,6 +84,7 @@ def of_training(cfg, P, store_index: dict, summary: dict, commit: str) -> ModelC
     """The card of a configuration the train stage just trained: `store_index` is the index of one of its
     training feature stores (the backbone's identity as the maps were made), `summary` the training summary."""
     bp = next(b for b in P.features.backbones if b.name == cfg.backbone)
+    tp = P.train.recipe_for(getattr(cfg, "recipe", ""))
     return ModelCard(
         config=cfg.name, backbone=cfg.backbone, weights=bp.weights, weights_identity=store_index["weights"],
         preprocess=store_index["preprocess"], height=store_index["height"], width=store_index["width"],
@@ -91,7 +92,8 @@ def of_training(cfg, P, store_index: dict, summary: dict, commit: str) -> ModelC
         in_shape=tuple(store_index["shape"][1:]), d1=cfg.d1, d2=cfg.d2, d3=cfg.d3, variant=cfg.variant, seed=cfg.seed,
         dim=summary["dim"], epochs=summary["epochs"],
         training={"dataset": P.data.describe(), "region": "train", "maps": summary["train_images"],
-                  "batch_size": P.train.batch_size, "lr": P.train.lr, "precision": summary["precision"]},
+                  "batch_size": tp.batch_size, "lr": tp.lr, "precision": summary["precision"],
+                  **({"recipe": cfg.recipe, "colour_jitter": P.train.jitters(cfg.recipe)} if cfg.recipe else {})},
         validation={k: summary[k] for k in ("val_r1", "val_r5", "untrained_val_r1", "raw_val_r1", "raw_val_r5",
                                             "best_epoch", "best_val_r1")},
         commit=commit, compiled=store_index.get("compiled", False),

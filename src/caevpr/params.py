@@ -41,12 +41,27 @@ def _unique_traversals(traversals: list[TraversalParams]) -> list[TraversalParam
     return traversals
 
 
+class DegradeParams(_Section):
+    """Turn a dataset's images into what the Nordland copy here is (`data.Degradation`): what thumbnails cost
+    where full frames exist. The same folders can be listed twice, full and degraded, under other names."""
+
+    width: int = Field(default=64, ge=8, le=4096)
+    height: int = Field(default=32, ge=8, le=4096)
+    grayscale: bool = True
+
+    def degradation(self):
+        from .data import Degradation
+
+        return Degradation(self.width, self.height, self.grayscale)
+
+
 class TestDatasetParams(_Section):
     """An evaluation-only dataset: all its images are test images (the paper's Nordland and UACampus)."""
 
     kind: DatasetKind
     root: str = Field(min_length=1)
     environment: str = "unknown"
+    degrade: DegradeParams | None = Field(default=None, description="null: the images as they are")
     traversals: list[TraversalParams] = Field(min_length=2)
 
 
@@ -57,6 +72,7 @@ class DataParams(_Section):
     root: str = Field(min_length=1)
     environment: str = "urban"
     skip_unreadable: bool = False
+    degrade: DegradeParams | None = Field(default=None, description="null: the images as they are")
     traversals: list[TraversalParams] = Field(min_length=2)
     test_datasets: list[TestDatasetParams] = Field(default_factory=list, description="evaluation-only datasets")
 
@@ -244,6 +260,23 @@ class ExtraRun(_Section):
         return (self.backbone, self.d1, self.d2, self.d3, self.variant, self.seed)
 
 
+class RecipeRun(ExtraRun):
+    """One CAE trained with a recipe of its own (the authors' code's, say: batch 128, 50 epochs, colour jitter)
+    besides the lists' and `extra`'s, one stage each (train_recipe@0, ...). Its name goes into the CAE's
+    (`<backbone>_<d1>-<d2>-<d3>_<variant>_<recipe>_s<seed>`); unset values are train's."""
+
+    recipe: str = Field(min_length=1, pattern=r"^[a-z0-9]+$", description="the recipe's name, e.g. authors")
+    epochs: int | None = Field(default=None, ge=1, le=10_000)
+    batch_size: int | None = Field(default=None, ge=2, le=65_536)
+    lr: float | None = Field(default=None, gt=0.0, le=1.0)
+    jitter: bool = Field(default=False, description="each epoch, each training map is one of features.jitter_copies "
+                                                    "colour-jittered copies, drawn anew (train.JitterDraw)")
+
+    @property
+    def key(self) -> tuple:
+        return (*super().key, self.recipe)
+
+
 class TrainParams(_Section):
     """The CAE configurations trained (every combination of the lists, and `extra`) and how (src/caevpr/train.py)."""
 
@@ -264,12 +297,31 @@ class TrainParams(_Section):
         default_factory=list,
         description="CAEs trained besides every combination of the lists, one stage each (train_extra@0, ...): "
                     "e.g. more seeds of the main configuration only")
+    recipes: list[RecipeRun] = Field(
+        default_factory=list,
+        description="CAEs trained with their own batch size, epochs, learning rate or colour jitter, one stage each "
+                    "(train_recipe@0, ...)")
+
+    def recipe_for(self, name: str) -> "TrainParams":
+        """These params as the recipe `name` trains (its epochs, batch size and learning rate); "" gives them as they are."""
+        if not name:
+            return self
+        r = next((r for r in self.recipes if r.recipe == name), None)
+        if r is None:
+            raise ParamsError(f"train.recipes has no recipe {name!r}; it has {[r.recipe for r in self.recipes]}")
+        return self.model_copy(update={k: getattr(r, k) for k in ("epochs", "batch_size", "lr") if getattr(r, k) is not None})
+
+    def jitters(self, name: str) -> bool:
+        """Whether recipe `name` trains on colour-jittered copies (train.JitterDraw)."""
+        return any(r.recipe == name and r.jitter for r in self.recipes)
 
     def runs(self) -> list[tuple]:
-        """(backbone, d1, d2, d3, variant, seed) of every CAE trained: the lists' combinations, then `extra`."""
+        """(backbone, d1, d2, d3, variant, seed) of every CAE trained (the lists' combinations, then `extra`), then
+        (backbone, d1, d2, d3, variant, seed, recipe) of each of `recipes`: the arguments of train.TrainConfig."""
         from itertools import product
 
-        return [*product(self.backbones, self.d1, self.d2, self.d3, self.variants, self.seeds), *(e.key for e in self.extra)]
+        return [*product(self.backbones, self.d1, self.d2, self.d3, self.variants, self.seeds), *(e.key for e in self.extra),
+                *(r.key for r in self.recipes)]
 
     @model_validator(mode="after")
     def _extra_runs_are_new(self):
@@ -278,6 +330,14 @@ class TrainParams(_Section):
             if runs.index(e.key) < len(runs) - len(self.extra) + i:
                 raise ValueError(f"train.extra[{i}] {e.model_dump()} is already trained (by the lists or an earlier "
                                  f"entry of train.extra); remove it or change its seed")
+        names = [r.recipe for r in self.recipes]
+        for i, r in enumerate(self.recipes):
+            if runs.count(r.key) > 1:
+                raise ValueError(f"train.recipes[{i}] {r.model_dump()} is listed twice; remove one or change its seed")
+            if names.count(r.recipe) > 1 and r.model_dump(include={"epochs", "batch_size", "lr", "jitter"}) != next(
+                    x for x in self.recipes if x.recipe == r.recipe).model_dump(include={"epochs", "batch_size", "lr", "jitter"}):
+                raise ValueError(f"train.recipes[{i}]: recipe {r.recipe!r} is given twice with different settings; "
+                                 f"one name, one recipe")
         return self
 
     @field_validator("d1", "d2", "d3")
@@ -381,8 +441,13 @@ class Params(_Section):
         if self.report.ablation_pair not in pair_names:
             raise ValueError(f"report.ablation_pair={self.report.ablation_pair!r} is not a pair of split.pairs {pair_names}")
         cached = [b.name for b in self.features.backbones]
+        for i, r in enumerate(self.train.recipes):
+            if r.jitter and self.features.jitter_copies < 1:
+                raise ValueError(f"train.recipes[{i}] ({r.recipe}) trains on colour-jittered copies, but "
+                                 f"features.jitter_copies is 0; set it to the number of copies to cache (e.g. 4)")
         for where, b in [("train.backbones", b) for b in self.train.backbones] + [
-                (f"train.extra[{i}].backbone", e.backbone) for i, e in enumerate(self.train.extra)]:
+                (f"train.extra[{i}].backbone", e.backbone) for i, e in enumerate(self.train.extra)] + [
+                (f"train.recipes[{i}].backbone", r.backbone) for i, r in enumerate(self.train.recipes)]:
             if b not in cached:
                 raise ValueError(f"{where} names {b!r}, which is not in features.backbones {cached}; add it there")
         return self

@@ -19,6 +19,7 @@ from .io import atomic_write
 from .methods import slug
 from .plots import LINE_STYLES, family, family_colour, legend_below
 from .images import read_image
+from .data import EvalPair
 
 
 @dataclass
@@ -308,19 +309,20 @@ def figure7(results: dict[str, PairResults], methods: list[str], title: str) -> 
     return fig
 
 
-def figure1(r: PairResults, method: str, image_format: dict[str, str], n: int, title: str) -> plt.Figure:
-    """Queries (left) and their top retrievals by `method`, green when correct, red when not."""
+def figure1(r: PairResults, method: str, pair: EvalPair, n: int, title: str) -> plt.Figure:
+    """Queries (left) and their top retrievals by `method`, green when correct, red when not; the images as the
+    backbone saw them before its resize (degraded where the dataset is, `data.Degradation`)."""
     ret = r.retrievals[r.retrievals["method"] == method]
     queries = list(dict.fromkeys(ret["query"]))
     picks = [queries[int(i)] for i in np.linspace(0, len(queries) - 1, min(n, len(queries)))]
     k = int(ret["rank"].max())
     fig, axes = plt.subplots(len(picks), k + 1, figsize=(2.2 * (k + 1), 1.8 * len(picks)), squeeze=False)
     for i, q in enumerate(picks):
-        axes[i, 0].imshow(read_image(q, image_format["query"]))
+        axes[i, 0].imshow(read_image(q, pair.query.image_format, pair.query.degrade))
         axes[i, 0].set_title("query", fontsize=8)
         for _, row in ret[ret["query"] == q].sort_values("rank").iterrows():
             ax = axes[i, int(row["rank"])]
-            ax.imshow(read_image(row["database"], image_format["database"]))
+            ax.imshow(read_image(row["database"], pair.database.image_format, pair.database.degrade))
             colour = "tab:green" if row["correct"] else "tab:red"
             for side in ax.spines.values():
                 side.set_edgecolor(colour)

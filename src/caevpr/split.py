@@ -17,7 +17,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 import pandas as pd
 
-from .data import EvalPair, Traversal
+from .data import Degradation, EvalPair, Traversal
 from .io import atomic_write
 
 if TYPE_CHECKING:
@@ -378,6 +378,7 @@ def save(split: Split, folder: str | Path) -> None:
                     "condition": t.condition,
                     "image": t.images,
                     "image_format": t.image_format,
+                    "degrade": t.degrade.label if t.degrade else "",
                     "timestamp": t.timestamps if t.timestamps is not None else pd.array([pd.NA] * n, dtype="Int64"),
                     "easting": t.positions[:, 0] if t.positions is not None else np.nan,
                     "northing": t.positions[:, 1] if t.positions is not None else np.nan,
@@ -386,8 +387,11 @@ def save(split: Split, folder: str | Path) -> None:
                 }
             )
         )
+    table = pd.concat(frames, ignore_index=True)
+    if not (table["degrade"] != "").any():
+        table = table.drop(columns="degrade")  # a split without degraded images is written as before the option
     with atomic_write(folder / SPLIT_CSV) as tmp:
-        pd.concat(frames, ignore_index=True).to_csv(tmp, index=False, float_format="%.3f")
+        table.to_csv(tmp, index=False, float_format="%.3f")
     row_of = {name: {img: i for i, img in enumerate(t.images)} for name, t in split.traversals.items()}
     pairs = [
         {
@@ -411,6 +415,12 @@ def save(split: Split, folder: str | Path) -> None:
         Path(tmp).write_text(json.dumps(pairs, indent=1))
 
 
+def _degradation(rows: pd.DataFrame) -> Degradation | None:
+    """A traversal's `degrade` from split.csv (no column: a split saved before the option existed)."""
+    label = rows["degrade"].iloc[0] if "degrade" in rows else ""
+    return Degradation.of_label(label) if isinstance(label, str) and label else None
+
+
 def load(folder: str | Path) -> Split:
     """Read back what `save` wrote."""
     folder = Path(folder)
@@ -427,6 +437,7 @@ def load(folder: str | Path) -> Split:
             timestamps=rows["timestamp"].to_numpy(np.int64) if rows["timestamp"].notna().all() else None,
             frames=rows["frame"].to_numpy(np.int64) if has_frames else None,
             image_format=str(rows["image_format"].iloc[0]),
+            degrade=_degradation(rows),
         )
         regions[name] = rows["region"].to_numpy(object)
     pairs = []

@@ -88,10 +88,12 @@ class TrainConfig:
     d3: int
     variant: str = "c1"
     seed: int = 43
+    recipe: str = ""  # a recipe of train.recipes (its own epochs, batch size, colour jitter); "": train's own
 
     @property
     def name(self) -> str:
-        return f"{self.backbone}_{self.d1}-{self.d2}-{self.d3}_{self.variant}_s{self.seed}"
+        recipe = f"_{self.recipe}" if self.recipe else ""
+        return f"{self.backbone}_{self.d1}-{self.d2}-{self.d3}_{self.variant}{recipe}_s{self.seed}"
 
 
 @dataclass(frozen=True, eq=False)
@@ -125,6 +127,10 @@ class MapSet:
             out[sel] = self.stores[s].read(self.rows[idx[sel]])
         return torch.from_numpy(out).float()
 
+    def for_epoch(self, seed: int, epoch: int) -> "MapSet":
+        """The samples of one epoch: all of them, every epoch (JitterDraw draws instead)."""
+        return self
+
     def fingerprint(self) -> str:
         """Identity of the samples (store weights, images and rows), for checking a checkpoint is resumable."""
         h = hashlib.sha256()
@@ -135,17 +141,61 @@ class MapSet:
         return h.hexdigest()[:16]
 
 
+@dataclass(frozen=True, eq=False)
+class JitterDraw:
+    """The authors' colour-jitter augmentation at the cost of a plain epoch: `copies[k]` holds the (k+1)-th cached
+    colour-jittered copy (features.color_jitter) of every training map, in one order of places, and each epoch takes
+    every place once, in a copy drawn from (seed, epoch): the same draw for the same seed, another each epoch."""
+
+    copies: tuple[MapSet, ...]
+
+    def __post_init__(self):
+        if len({len(c) for c in self.copies}) != 1:
+            raise ValueError(f"the jittered copies hold {[len(c) for c in self.copies]} maps; each must hold every training map")
+
+    def __len__(self) -> int:
+        return len(self.copies[0])
+
+    @property
+    def shape(self) -> tuple[int, int, int]:
+        return self.copies[0].shape
+
+    def drawn(self, seed: int, epoch: int) -> np.ndarray:
+        """Which copy of each place epoch `epoch` trains on."""
+        return np.random.default_rng([seed, epoch, len(self.copies)]).integers(len(self.copies), size=len(self))
+
+    def for_epoch(self, seed: int, epoch: int) -> MapSet:
+        k = self.drawn(seed, epoch)
+        offset = np.cumsum([0, *(len(c.stores) for c in self.copies[:-1])])
+        which = np.stack([c.which for c in self.copies])[k, np.arange(len(self))] + offset[k]
+        rows = np.stack([c.rows for c in self.copies])[k, np.arange(len(self))]
+        return MapSet(tuple(s for c in self.copies for s in c.stores), which, rows)
+
+    def fingerprint(self) -> str:
+        return hashlib.sha256("".join(c.fingerprint() for c in self.copies).encode()).hexdigest()[:16]
+
+
 def region_set(split, stores: dict[str, FeatureStore], region: str) -> MapSet:
-    """The maps of every traversal's images in `region` (the training set: region "train", which also
-    takes the colour-jittered training copies among `stores`). Traversals with no image in `region` add
+    """The maps of every traversal's images in `region` (the training set: region "train"), from the stores of the
+    images as they are (the colour-jittered copies are `jitter_draw`'s). Traversals with no image in `region` add
     nothing: evaluation-only datasets (`data.test_datasets`) are all test images and never train."""
     parts = []
     for name, store in stores.items():
-        base, jittered, _ = name.partition(JITTER)
-        if (jittered and region != "train") or not (split.regions[base] == region).any():
+        if JITTER in name or not (split.regions[name] == region).any():
             continue
-        parts.append((store, store.rows(split.in_region(base, region).images)))
+        parts.append((store, store.rows(split.in_region(name, region).images)))
     return MapSet.of(parts)
+
+
+def jitter_draw(split, stores: dict[str, FeatureStore]) -> JitterDraw:
+    """The training maps of a recipe with colour jitter: every `<traversal>~jitter<k>` store among `stores`, copy by
+    copy, each in region_set's order of places."""
+    ks = sorted({int(n.partition(JITTER)[2]) for n in stores if JITTER in n})
+    if not ks:
+        raise ValueError("a recipe with jitter needs colour-jittered stores: set features.jitter_copies and rerun the features stage")
+    return JitterDraw(tuple(MapSet.of([(stores[f"{name}{JITTER}{k}"], stores[f"{name}{JITTER}{k}"].rows(split.in_region(name, "train").images))
+                                       for name in stores if JITTER not in name and (split.regions[name] == "train").any()])
+                            for k in ks))
 
 
 def epoch_order(n: int, seed: int, epoch: int) -> np.ndarray:
@@ -215,8 +265,9 @@ def training_precision(fast: bool, device: torch.device) -> str:
 
 
 def shape_of(cfg: TrainConfig) -> dict:
-    """The configuration without its seed (the seed has its own key in a checkpoint's identity)."""
-    return {k: v for k, v in asdict(cfg).items() if k != "seed"}
+    """The configuration without its seed (the seed has its own key in a checkpoint's identity), and without an
+    empty recipe (as checkpoints made before recipes existed have it)."""
+    return {k: v for k, v in asdict(cfg).items() if k != "seed" and not (k == "recipe" and not v)}
 
 
 def _tensor_bytes(obj) -> int:
@@ -239,7 +290,7 @@ def _save(obj, path: Path) -> None:
 def train(
     cfg: TrainConfig,
     tp,
-    train_set: MapSet,
+    train_set: MapSet | JitterDraw,
     val_set: MapSet,
     val_pairs: list[EvalPair],
     stores: dict[str, FeatureStore],
@@ -305,7 +356,8 @@ def train(
     for epoch in range(start + 1, tp.epochs + 1):
         started = time.perf_counter()
         net.train()
-        order = epoch_order(len(train_set), cfg.seed, epoch)
+        epoch_set = train_set.for_epoch(cfg.seed, epoch)
+        order = epoch_order(len(epoch_set), cfg.seed, epoch)
         total, count = 0.0, 0
         batches = range(0, len(order), tp.batch_size)
         for a in progress_bar(batches, desc=f"{cfg.name} epoch {epoch}/{tp.epochs}", leave=False, disable=not ranks.lead):
@@ -313,7 +365,7 @@ def train(
             if len(order[a:a + tp.batch_size]) < ranks.world:
                 continue  # a last batch too small to give every process a sample
             with torch.autocast(**autocast):
-                recon, target = net(train_set.read(idx).to(ranks.device).contiguous(memory_format=torch.channels_last))
+                recon, target = net(epoch_set.read(idx).to(ranks.device).contiguous(memory_format=torch.channels_last))
                 loss = F.mse_loss(recon.float(), target)
             batch_sum, batch_n = ranks.total(loss.item() * len(idx), len(idx))
             if not math.isfinite(batch_sum) or batch_sum / batch_n > MAX_LOSS:
@@ -389,7 +441,7 @@ def write_reports(result: Result, metrics_file: str | Path, history_file: str | 
 class Inputs:
     """What training one configuration reads: its maps, the validation pairs and the stores behind them."""
 
-    train_set: MapSet
+    train_set: MapSet | JitterDraw
     val_set: MapSet
     val_pairs: list[EvalPair]
     stores: dict[str, FeatureStore]
@@ -402,7 +454,8 @@ def inputs(P, cfg: TrainConfig, split_dir: str | Path = "data/split", features_d
     bp = next(b for b in P.features.backbones if b.name == cfg.backbone)
     s = split.load(split_dir)
     stores = features.open_stores(features_dir, bp, P.features, features.store_names(s, P.features.jitter_copies))
-    return Inputs(region_set(s, stores, "train"), region_set(s, stores, "val"),
+    train_set = jitter_draw(s, stores) if P.train.jitters(cfg.recipe) else region_set(s, stores, "train")
+    return Inputs(train_set, region_set(s, stores, "val"),
                   s.training_validation_pairs(), stores)
 
 
@@ -410,7 +463,8 @@ def launch(processes: int, params_path: str, cfg: TrainConfig, split_dir, featur
     """Train `cfg` in `processes` processes with torchrun (what the train stage does when train.processes > 1)."""
     cmd = [sys.executable, "-m", "torch.distributed.run", "--standalone", f"--nproc_per_node={processes}",
            "-m", "caevpr.train", "--params", str(params_path), "--backbone", cfg.backbone, "--d1", str(cfg.d1),
-           "--d2", str(cfg.d2), "--d3", str(cfg.d3), "--variant", cfg.variant, "--seed", str(cfg.seed), "--split", str(split_dir),
+           "--d2", str(cfg.d2), "--d3", str(cfg.d3), "--variant", cfg.variant, "--seed", str(cfg.seed), "--recipe", cfg.recipe,
+           "--split", str(split_dir),
            "--features", str(features_dir), "--models", str(models_dir)]
     print(" ".join(cmd[2:]), flush=True)
     subprocess.run(cmd, check=True)
@@ -429,6 +483,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--d3", type=int, required=True)
     ap.add_argument("--variant", default="c1")
     ap.add_argument("--seed", type=int, default=43)
+    ap.add_argument("--recipe", default="", help="a recipe of train.recipes (default: train's own settings)")
     ap.add_argument("--split", default="data/split")
     ap.add_argument("--features", default="data/features")
     ap.add_argument("--models", default="data/models")
@@ -439,9 +494,9 @@ def main(argv: list[str] | None = None) -> int:
         if cuda:
             torch.cuda.set_device(int(os.environ.get("LOCAL_RANK", 0)))
         dist.init_process_group("nccl" if cuda else "gloo")
-    cfg = TrainConfig(args.backbone, args.d1, args.d2, args.d3, args.variant, args.seed)
+    cfg = TrainConfig(args.backbone, args.d1, args.d2, args.d3, args.variant, args.seed, args.recipe)
     data = inputs(P, cfg, args.split, args.features)
-    result = train(cfg, P.train, data.train_set, data.val_set, data.val_pairs, data.stores, Path(args.models) / cfg.name)
+    result = train(cfg, P.train.recipe_for(cfg.recipe), data.train_set, data.val_set, data.val_pairs, data.stores, Path(args.models) / cfg.name)
     if dist.is_initialized():
         dist.destroy_process_group()
     if result.summary:
