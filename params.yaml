@@ -37,6 +37,7 @@ split:
   shares: {train: 0.7, val: 0.1, test: 0.2}
   frame_window: 2            # frame-indexed datasets: correct within +-2 frames (the paper's Nordland)
   frame_gap: 10              # frame-indexed datasets: frames left out between regions
+  dark_below: 20.0           # a pair `query: <name>@lit` leaves out images whose mean grey level (0-255) is below this (Nordland's tunnels)
   pairs:                     # the paper's RobotCar pairs: database vs query
     - {database: night, query: autumn}
     - {database: night, query: snow}

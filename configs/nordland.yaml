@@ -40,6 +40,7 @@ split:
   shares: {train: 0.5, val: 0.1, test: 0.4}
   frame_window: 2            # the paper: within 2 frames (the authors' code: [-3, 2])
   frame_gap: 10              # frames left out between regions (every frame here is 10 s of travel)
+  dark_below: 20.0           # a pair `query: <name>@lit` leaves out images whose mean grey level (0-255) is below this (Nordland's tunnels)
   pairs:
     - {database: summer@region, query: winter}      # the paper's protocol: the summer frames of the query's region
     - {database: summer, query: winter}             # RobotCar's protocol: all summer frames

@@ -56,6 +56,7 @@ split:
   shares: {train: 0.7, val: 0.1, test: 0.2}
   frame_window: 2            # Nordland: within 2 frames (the paper)
   frame_gap: 10
+  dark_below: 20.0           # a pair `query: <name>@lit` leaves out images whose mean grey level (0-255) is below this (Nordland's tunnels)
   pairs:                     # Table 1
     - {database: summer, query: winter}
     - {database: night, query: day}

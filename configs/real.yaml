@@ -48,6 +48,7 @@ split:
   shares: {train: 0.5, val: 0.1, test: 0.4}   # of the Nordland line: train on the first half (configs/nordland.yaml)
   frame_window: 2            # the paper's Nordland: within 2 frames; Gardens Point: within 2 places (VPR-Bench's)
   frame_gap: 10              # frames left out between regions
+  dark_below: 20.0           # a pair `query: <name>@lit` leaves out images whose mean grey level (0-255) is below this (Nordland's tunnels)
   pairs:
     - {database: summer@region, query: winter}      # Nordland, the paper's protocol: 1420 winter queries against the 1420 summer frames of the test region
     - {database: summer, query: winter}             # Nordland, RobotCar's protocol: the same queries against all 3576 summer frames

@@ -123,6 +123,37 @@ def test_the_papers_nordland_protocol_matches_the_queries_against_their_own_regi
     assert back.database.images == s.pair("summer@region", "winter", "test").database.images
 
 
+def test_a_lit_pair_leaves_the_dark_frames_out_of_queries_and_database_alike(tmp_path):
+    """`query: winter@lit`: the images whose mean grey level is below split.dark_below (Nordland's tunnels) leave
+    both sides; the pair beside it keeps them, and a query whose correct frames are all dark is dropped as unmatched."""
+    import cv2
+
+    frames = np.arange(200)
+    dark = {"summer": set(range(150, 160)), "winter": set(range(152, 165))}  # a tunnel, seen a little longer in winter
+    travs = []
+    for season in ("summer", "winter"):
+        (tmp_path / season).mkdir()
+        for f in frames:
+            level = 8 if f in dark[season] else 60 + f % 90
+            cv2.imwrite(str(tmp_path / season / f"{f}.png"), np.full((8, 16, 3), level, np.uint8))
+        travs.append(Traversal(season, season, tuple(str(tmp_path / season / f"{f}.png") for f in frames), frames=frames))
+    sp = split_params(reference=None, frame_gap=2, shares=params.Shares(train=0.5, val=0.1, test=0.4),
+                      pairs=[params.PairParams(database="summer", query="winter@lit"),
+                             params.PairParams(database="summer", query="winter")])
+    s = split.split_dataset(Dataset(traversals=travs), sp)
+    lit, every = s.pair("summer", "winter@lit", "test"), s.pair("summer", "winter", "test")
+    assert lit.name == "summer__winter@lit" and lit.meta["label"].endswith("(lit frames)")
+    assert not set(lit.query.frames) & dark["winter"] and not set(lit.database.frames) & dark["summer"]
+    assert set(every.query.frames) - set(lit.query.frames) == dark["winter"]
+    assert len(lit.database) == 200 - len(dark["summer"]) and len(every.database) == 200
+    # every kept query's correct frames are lit ones (the database lost the dark ones)
+    assert all(not set(lit.database.frames[p]) & dark["summer"] for p in lit.positives)
+    assert s.validation_pair("summer", "winter@lit").region == "val"
+    assert [p.name for p in s.training_validation_pairs()] == ["summer__winter"]  # the training validates as before
+    with pytest.raises(params.ParamsError, match=r"split.dark_below"):
+        params.parse({**params.load().model_dump(), "split": {**params.load().split.model_dump(), "dark_below": 300}})
+
+
 def test_save_and_load_round_trip(robotcar_split, tmp_path):
     s, _ = robotcar_split
     split.save(s, tmp_path)

@@ -148,7 +148,9 @@ class Shares(_Section):
 class PairParams(_Section):
     """One evaluation pair. `database: summer` matches the queries against the whole summer traversal
     (RobotCar's protocol); `database: summer@region` against its frames of the query's own region only (the
-    paper's Nordland: 1415 reference frames against 1415 queries of the same stretch)."""
+    paper's Nordland: 1415 reference frames against 1415 queries of the same stretch). `query: winter@lit` drops
+    the dark frames (mean grey level below split.dark_below: Nordland's tunnels) from the queries and the
+    database alike."""
 
     database: str = Field(min_length=1)
     query: str = Field(min_length=1)
@@ -158,12 +160,22 @@ class PairParams(_Section):
         return self.database.removesuffix(REGION_DATABASE)
 
     @property
+    def query_traversal(self) -> str:
+        return self.query.removesuffix(LIT_QUERY)
+
+    @property
+    def lit(self) -> bool:
+        """Whether the pair leaves dark frames out (`query: <name>@lit`)."""
+        return self.query.endswith(LIT_QUERY)
+
+    @property
     def name(self) -> str:
         """The pair's name: its folder under reports/eval/, its key in report.paper_datasets."""
         return f"{self.database}__{self.query}"
 
 
 REGION_DATABASE = "@region"  # split.pairs[*].database suffix: the database is the query region's frames only
+LIT_QUERY = "@lit"  # split.pairs[*].query suffix: frames darker than split.dark_below left out of queries and database
 
 
 class SplitParams(_Section):
@@ -177,6 +189,8 @@ class SplitParams(_Section):
     frame_window: int | tuple[int, int] = Field(
         description="frame-indexed data: correct within +-w frames, or [lo, hi] (the authors' code: [-3, 2])")
     frame_gap: int = Field(ge=0, description="frame-indexed data: frames left out between regions")
+    dark_below: float = Field(default=20.0, ge=0.0, le=255.0,
+                              description="a pair `query: <name>@lit` leaves out images whose mean grey level (0-255) is below this")
     pairs: list[PairParams] = Field(min_length=1)
 
     @field_validator("frame_window", mode="before")
@@ -415,18 +429,19 @@ class Params(_Section):
         if self.split.reference is not None and self.split.reference not in main:
             raise ValueError(f"split.reference={self.split.reference!r} is not in data.traversals {main}")
         for i, p in enumerate(self.split.pairs):
-            for role, name in (("database", p.database_traversal), ("query", p.query)):
+            for role, name in (("database", p.database_traversal), ("query", p.query_traversal)):
                 if name not in names:
                     raise ValueError(
                         f"split.pairs[{i}].{role}={getattr(p, role)!r} is not in data.traversals or data.test_datasets[*].traversals {names}"
-                        + (f" (a database may end in {REGION_DATABASE}: the query region's frames only)" if role == "database" else "")
+                        + (f" (a database may end in {REGION_DATABASE}: the query region's frames only)" if role == "database" else
+                           f" (a query may end in {LIT_QUERY}: dark frames left out)")
                     )
-            db = p.database_traversal
-            if db == p.query:
+            db, q = p.database_traversal, p.query_traversal
+            if db == q:
                 raise ValueError(f"split.pairs[{i}] uses {db!r} as both database and query")
-            if dataset_of[db] != dataset_of[p.query]:
+            if dataset_of[db] != dataset_of[q]:
                 raise ValueError(
-                    f"split.pairs[{i}] matches {p.query!r} ({dataset_of[p.query]}) against {db!r} "
+                    f"split.pairs[{i}] matches {q!r} ({dataset_of[q]}) against {db!r} "
                     f"({dataset_of[db]}); a pair's traversals must come from the same dataset"
                 )
             if p.database != db and dataset_of[db] != "data":

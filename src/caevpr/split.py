@@ -10,15 +10,20 @@ from the val/test region of the query traversal, database = the whole database t
 from __future__ import annotations
 
 import json
+import os
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING
 
+import cv2
 import numpy as np
 import pandas as pd
 
 from .data import Degradation, EvalPair, Traversal
+from .images import read_image
 from .io import atomic_write
+from .progress import progress
 
 if TYPE_CHECKING:
     from .datasets import Dataset
@@ -194,30 +199,54 @@ def _ground_truth_for(ground_truth, database: str, query: str):
     return None
 
 
+def mean_grey(trav: Traversal) -> np.ndarray:
+    """The mean grey level (0-255, OpenCV's luma) of each image as the backbone would see it (degraded if it is)."""
+    def one(path):
+        return float(cv2.cvtColor(read_image(path, trav.image_format, trav.degrade), cv2.COLOR_RGB2GRAY).mean())
+
+    with ThreadPoolExecutor(max_workers=os.cpu_count() or 1) as pool:  # OpenCV decodes without the GIL
+        return np.array(list(progress(pool.map(one, trav.images), total=len(trav), desc=f"grey level of {trav.name}", leave=False)))
+
+
+def lit_images(trav: Traversal, dark_below: float) -> np.ndarray:
+    """Which images of `trav` a `@lit` pair keeps: those whose mean grey level is at least `dark_below` (Nordland's
+    tunnel frames are near-black; the usual Nordland partitions drop them)."""
+    return mean_grey(trav) >= dark_below
+
+
 def make_pairs(traversals: dict[str, Traversal], regions: dict[str, np.ndarray], pairs, radius_m: float,
-               frame_window, ground_truth=(), test_only=frozenset(), environment=None) -> list[EvalPair]:
+               frame_window, ground_truth=(), test_only=frozenset(), environment=None, dark_below: float = 20.0) -> list[EvalPair]:
     """For each configured (database, query): a val and a test pair, queries from that region (test only for
     evaluation-only datasets); the database is the whole traversal, or with `database: <name>@region` only its
-    images of the same region (the paper's Nordland protocol). Correct matches: an explicit matrix where the
-    dataset has one, else within `radius_m` metres where both traversals have positions, else within
-    `frame_window` frames."""
+    images of the same region (the paper's Nordland protocol); with `query: <name>@lit` the images darker than
+    `dark_below` are left out of both (`lit_images`). Correct matches: an explicit matrix where the dataset has
+    one, else within `radius_m` metres where both traversals have positions, else within `frame_window` frames."""
     out = []
     environment = environment or {}
     for p in pairs:
-        whole, q = traversals[p.database_traversal], traversals[p.query]
+        whole, q = traversals[p.database_traversal], traversals[p.query_traversal]
         gt = _ground_truth_for(ground_truth, whole.name, q.name)
+        lit = {t.name: lit_images(t, dark_below) for t in (whole, q)} if p.lit else None
         for region in ("test",) if q.name in test_only else EVAL_REGIONS:
             name = p.name
-            db = whole if p.database == whole.name else whole.subset(regions[whole.name] == region)
+            keep = regions[whole.name] == region if p.database != whole.name else np.ones(len(whole), dtype=bool)
+            if lit:
+                keep &= lit[whole.name]
+            db = whole if keep.all() else whole.subset(keep)
             in_region = regions[q.name] == region
+            if lit:
+                in_region &= lit[q.name]
             if not in_region.any():
                 raise ValueError(
                     f"pair {name}: traversal {q.name!r} has no images left in the {region} region; "
                     f"lower split.buffer_m or raise split.shares.{region}"
                 )
             queries = q.subset(in_region)
-            meta = {"label": pair_label(db, q) + ("" if db is whole else " (same region)"), "environment": environment.get(q.name, ""),
-                    "database images": "whole traversal" if db is whole else f"the {region} region only (the paper's Nordland protocol)"}
+            same_region = p.database != whole.name
+            dark = f", frames darker than {dark_below:g} left out" if lit else ""
+            meta = {"label": pair_label(db, q) + (" (same region)" if same_region else "") + (" (lit frames)" if lit else ""),
+                    "environment": environment.get(q.name, ""),
+                    "database images": (f"the {region} region only (the paper's Nordland protocol)" if same_region else "whole traversal") + dark}
             if gt is not None:
                 out.append(EvalPair.from_matrix(name, db, queries, gt.restricted(db, queries), region=region, meta=meta))
             elif db.positions is not None and q.positions is not None:
@@ -251,7 +280,7 @@ def split_dataset(dataset: "Dataset", sp) -> Split:
     regions |= {t.name: np.full(len(t), "test", dtype=object) for t in extra}
     by_name = {t.name: t for t in kept + extra}
     pairs = make_pairs(by_name, regions, sp.pairs, sp.radius_m, sp.frame_window,
-                       dataset.ground_truth, test_only, dataset.environment)
+                       dataset.ground_truth, test_only, dataset.environment, sp.dark_below)
     return Split(traversals=by_name, regions=regions, pairs=pairs, how=how)
 
 
