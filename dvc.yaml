@@ -304,6 +304,7 @@ stages:
       - src/caevpr/landing.py
       - src/caevpr/stats.py
       - src/caevpr/claims.py
+      - src/caevpr/differences.py
       - src/caevpr/plots.py
       - src/caevpr/images.py
       - src/caevpr/split.py
@@ -335,6 +336,10 @@ stages:
       - reports/tables/paper_vs_run.md:
           cache: false
       - reports/tables/paper_vs_run.csv:
+          cache: false
+      - reports/tables/differences.md:
+          cache: false
+      - reports/tables/differences.csv:
           cache: false
       - reports/tables/comparisons.md:
           cache: false

@@ -400,6 +400,22 @@ class EvaluateParams(_Section):
         return sorted(_no_duplicates(f"evaluate.{info.field_name}", v))
 
 
+class SideParams(_Section):
+    """One side of a measured difference: a pair and a method on it (a method's name as in metrics.json, or a CAE
+    group without its seed, e.g. `cae alexnet_caffenet 128-128-128_c1`: the mean of its seeds)."""
+
+    pair: str = Field(min_length=1, description="a pair of split.pairs (database__query)")
+    method: str = Field(min_length=1)
+
+
+class DifferenceParams(_Section):
+    """A cause of a difference from the paper, measured as B minus A on the same queries (src/caevpr/differences.py)."""
+
+    cause: str = Field(min_length=1, description="what differs, e.g. database size, thumbnails, recipe")
+    a: SideParams
+    b: SideParams
+
+
 class ReportParams(_Section):
     """Which results the paper's tables and figures are drawn from (src/caevpr/report.py)."""
 
@@ -409,6 +425,9 @@ class ReportParams(_Section):
         default_factory=dict,
         description="this run's pair (database__query) -> the paper's Table 3 dataset it reproduces; empty for the demo",
     )
+    differences: list[DifferenceParams] = Field(
+        default_factory=list,
+        description="causes of the differences from the paper, each measured (reports/tables/differences.md)")
 
 
 class Params(_Section):
@@ -453,6 +472,11 @@ class Params(_Section):
         for k in self.report.paper_datasets:
             if k not in pair_names:
                 raise ValueError(f"report.paper_datasets names {k!r}, which is not a pair of split.pairs {pair_names}")
+        for i, d in enumerate(self.report.differences):
+            for side in ("a", "b"):
+                if getattr(d, side).pair not in pair_names:
+                    raise ValueError(f"report.differences[{i}].{side}.pair={getattr(d, side).pair!r} is not a pair of "
+                                     f"split.pairs {pair_names}")
         if self.report.ablation_pair not in pair_names:
             raise ValueError(f"report.ablation_pair={self.report.ablation_pair!r} is not a pair of split.pairs {pair_names}")
         cached = [b.name for b in self.features.backbones]

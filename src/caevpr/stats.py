@@ -106,7 +106,8 @@ def seed_draws(seeds: int, resamples: int = RESAMPLES, seed: int = SEED) -> np.n
     return np.random.default_rng(seed + 1).integers(0, seeds, size=(resamples, seeds))
 
 
-def _interval(value: float, samples: np.ndarray, level: float) -> Interval:
+def interval(value: float, samples: np.ndarray, level: float) -> Interval:
+    """`value` with the percentile interval of its resampled `samples`."""
     lo, hi = np.percentile(samples, [100 * (1 - level) / 2, 100 * (1 + level) / 2])
     return Interval(float(value), float(lo), float(hi), level)
 
@@ -117,7 +118,7 @@ def mean_interval(per_query: np.ndarray, level: float = 0.95, idx: np.ndarray | 
     if len(x) == 0:
         return Interval(float("nan"), float("nan"), float("nan"), level)
     idx = resample_indices(len(x)) if idx is None else idx
-    return _interval(x.mean(), x[idx].mean(axis=1), level)
+    return interval(x.mean(), x[idx].mean(axis=1), level)
 
 
 def average_precision(correct: np.ndarray, scores: np.ndarray) -> np.ndarray:
@@ -145,7 +146,7 @@ def ap_interval(correct: np.ndarray, scores: np.ndarray, level: float = 0.95, id
     """AP of the top-1 decisions (correct?, cosine similarity per query) and its bootstrap interval."""
     correct, scores = np.asarray(correct, bool), np.asarray(scores, np.float64)
     idx = resample_indices(len(correct)) if idx is None else idx
-    return _interval(average_precision(correct, scores)[0], average_precision(correct[idx], scores[idx]), level)
+    return interval(average_precision(correct, scores)[0], average_precision(correct[idx], scores[idx]), level)
 
 
 def _over_seeds(per_seed: np.ndarray, draws: np.ndarray | None) -> np.ndarray:
@@ -163,7 +164,7 @@ def seed_mean_interval(per_query: np.ndarray, level: float = 0.95, idx: np.ndarr
     same for every seed); without, only the queries are resampled."""
     x = np.atleast_2d(np.asarray(per_query, dtype=np.float64))
     idx = resample_indices(x.shape[1]) if idx is None else idx
-    return _interval(x.mean(), _over_seeds(x[:, idx].mean(axis=2), draws), level)
+    return interval(x.mean(), _over_seeds(x[:, idx].mean(axis=2), draws), level)
 
 
 def seed_mean_ap_interval(correct: np.ndarray, scores: np.ndarray, level: float = 0.95, idx: np.ndarray | None = None,
@@ -174,7 +175,7 @@ def seed_mean_ap_interval(correct: np.ndarray, scores: np.ndarray, level: float 
     idx = resample_indices(c.shape[1]) if idx is None else idx
     value = np.mean([average_precision(ci, si)[0] for ci, si in zip(c, s)])
     per_seed = np.stack([average_precision(ci[idx], si[idx]) for ci, si in zip(c, s)])
-    return _interval(value, _over_seeds(per_seed, draws), level)
+    return interval(value, _over_seeds(per_seed, draws), level)
 
 
 @dataclass(frozen=True)
@@ -202,7 +203,7 @@ def mcnemar_exact(a_correct: np.ndarray, b_correct: np.ndarray) -> tuple[int, in
     return n01, n10, p
 
 
-def _two_sided_p(diff: np.ndarray) -> float:
+def two_sided_p(diff: np.ndarray) -> float:
     """Twice the smaller share of resampled differences on either side of 0, counted as (k + 1) / (B + 1)
     (Davison & Hinkley) so that B resamples never claim p = 0: the smallest p they can show is 2 / (B + 1)."""
     k = min(int((diff <= 0).sum()), int((diff >= 0).sum()))
@@ -222,5 +223,5 @@ def compare(a_correct, a_scores, b_correct, b_scores, level: float = 0.95, idx: 
     point = average_precision(a_correct, a_scores)[0] - average_precision(b_correct, b_scores)[0]
     d = a_correct.astype(np.float64) - b_correct
     r1 = d[idx].mean(axis=1)
-    return Comparison(n01, n10, p, _interval(point, diff, level), _two_sided_p(diff),
-                      _interval(float(d.mean()), r1, level), _two_sided_p(r1))
+    return Comparison(n01, n10, p, interval(point, diff, level), two_sided_p(diff),
+                      interval(float(d.mean()), r1, level), two_sided_p(r1))
