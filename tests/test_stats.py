@@ -1,5 +1,6 @@
 """Bootstrap intervals and paired tests against cases with a known answer."""
 import numpy as np
+import pandas as pd
 import pytest
 from scipy.stats import binomtest
 from sklearn.metrics import average_precision_score
@@ -139,15 +140,9 @@ def test_no_rival_or_best_moves_when_only_the_test_queries_change():
     after = report.comparisons({"a__b": r})
     assert list(after["B"]) == list(before["B"]) == ["b raw", "b PCA-whitened (4-d)"]
     ranked = report.over_seeds({"a__b": r})
-    verdicts = pd_frame(verdict=["holds"], claim=["c"])
+    verdicts = pd.DataFrame({"verdict": ["holds"], "claim": ["c"]})
     line = summary.of_run(ranked, after, verdicts).pairs[0]
     assert line.pca.label == "b PCA-whitened (4-d), chosen on validation"
-
-
-def pd_frame(**cols):
-    import pandas as pd
-
-    return pd.DataFrame(cols)
 
 
 def _chain(rng, n: int, rate: float, stay: float) -> np.ndarray:
