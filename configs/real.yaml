@@ -4,8 +4,10 @@
 # on the Nordland test pair and on Gardens Point Walking (day/night and left/right, the stand-in for the
 # paper's UACampus campus), as the paper trains on RobotCar and tests on Nordland and UACampus.
 # Use it:  python -m caevpr.config configs/real.yaml && dvc repro
-# Five CAEs: OursA 128-128-128 c1 (4096-d) from 3 seeds, 128-128-32 c1 (1024-d) and the c2 variant from one
-# seed each; every baseline on the same maps. Time on a 2-core CPU: see docs/benchmarks.md.
+# CAEs: OursA 128-128-128 c1 (4096-d) from 3 seeds; 128-128-32 c1 (1024-d), the c2 variant and Figure 5's ends
+# (256-d, 16384-d) from one seed each; the authors' recipe (batch 128, 50 epochs, colour jitter) from one. Every
+# baseline on the same maps; Gardens Point also as 64x32 grey thumbnails, Nordland also without its tunnel frames,
+# and each cause of a difference from the paper measured (report.differences). Time on 2 cores: docs/benchmarks.md.
 
 data:
   kind: nordland             # season folders of frame-numbered images (src/caevpr/nordland.py)
@@ -23,6 +25,14 @@ data:
         - {name: day_left, condition: day left}
         - {name: day_right, condition: day right}
         - {name: night_right, condition: night right}
+    - kind: gardens_point    # the same images degraded to what the Nordland copy is (grayscale 64x32): what thumbnails cost
+      root: ../shared/data/gardens_point_walking
+      environment: campus, grayscale 64x32
+      degrade: {width: 64, height: 32, grayscale: true}
+      traversals:
+        - {name: day_left_64x32, condition: "day left, 64x32 grey", folder: day_left}
+        - {name: day_right_64x32, condition: "day right, 64x32 grey", folder: day_right}
+        - {name: night_right_64x32, condition: "night right, 64x32 grey", folder: night_right}
 
 demo:                        # the synthetic smoke-test town (not a benchmark; not rendered for this configuration)
   seed: 7
@@ -52,9 +62,12 @@ split:
   pairs:
     - {database: summer@region, query: winter}      # Nordland, the paper's protocol: 1420 winter queries against the 1420 summer frames of the test region
     - {database: summer, query: winter}             # Nordland, RobotCar's protocol: the same queries against all 3576 summer frames
+    - {database: summer@region, query: winter@lit}  # the paper's protocol without the tunnel frames (mean grey below split.dark_below)
     - {database: day_left, query: night_right}      # day/night and a lateral shift: the hard one
     - {database: day_right, query: night_right}     # day/night only
     - {database: day_left, query: day_right}        # viewpoint only
+    - {database: day_left_64x32, query: night_right_64x32}    # the day/night pairs again, on 64x32 grey thumbnails
+    - {database: day_right_64x32, query: night_right_64x32}
 
 features:
   height: 480                # the paper's 480x640: AlexNet conv5 256x28x38 = 272,384-d
@@ -64,7 +77,7 @@ features:
   fast: true                 # bf16 autocast where the CPU/GPU has bf16 (false: fp32)
   compile: true              # fp32 on the CPU: torch.compile the backbone (AlexNet 1.3x in bench/features.py; needs g++)
   device: auto
-  jitter_copies: 0
+  jitter_copies: 4           # colour-jittered copies of each training image, for the authors' recipe (train.recipes): 4 x 1.95 GB
   backbones:                 # the real ImageNet AlexNet, in the layer order it was trained in (docs/method.md)
     - {name: alexnet_caffenet, weights: ../shared/weights/alexnet_imagenet_uoguelph}
 
@@ -87,7 +100,10 @@ train:
     - {backbone: alexnet_caffenet, d1: 128, d2: 128, d3: 128, variant: c1, seed: 44}
     - {backbone: alexnet_caffenet, d1: 128, d2: 128, d3: 128, variant: c1, seed: 45}
     - {backbone: alexnet_caffenet, d1: 128, d2: 128, d3: 12, variant: c2, seed: 43}    # 12 x 22 x 32 = 8448-d, the paper's c2 (Table 2)
-  recipes: []                # CAEs with a recipe of their own (one stage each; see params.yaml)
+    - {backbone: alexnet_caffenet, d1: 128, d2: 128, d3: 8, variant: c1, seed: 43}     # Figure 5's ends: 8 x 4 x 8 = 256-d
+    - {backbone: alexnet_caffenet, d1: 128, d2: 128, d3: 512, variant: c1, seed: 43}   # and 512 x 4 x 8 = 16384-d
+  recipes:                   # the authors' code's training: batch 128, 50 epochs, ColorJitter on every image every epoch
+    - {recipe: authors, backbone: alexnet_caffenet, d1: 128, d2: 128, d3: 128, variant: c1, seed: 43, batch_size: 128, epochs: 50, jitter: true}
 
 evaluate:
   recall_at: [1, 5, 10, 20]
@@ -97,7 +113,7 @@ evaluate:
   raw: true                  # raw AlexNet conv5, flattened and L2-normalised (the paper's AlexNet row)
   pooling: [gem, max, avg]
   gem_p: 3.0
-  pca_dims: [64, 256, 1024, 2048]   # and with equal_dim every CAE's dimension: the comparisons take the best by AP
+  pca_dims: [64, 256, 1024, 2048]   # and with equal_dim every CAE's dimension: a CAE's rival is the best of them on validation AP
   equal_dim: true            # PCA, PCA-whitening and a random projection at each CAE's dimension
   netvlad: null              # no Pitts30k NetVLAD checkpoint here: reported as not available
 
@@ -105,3 +121,16 @@ report:
   ablation_pair: summer__winter   # Table 2 on Nordland (1420 queries, all summer frames; the paper: dbNight vs. qSnow)
   examples: 4
   paper_datasets: {summer@region__winter: Nordland}   # the paper's protocol; Gardens Point is none of the paper's datasets (UACampus is not here)
+  differences:               # why the numbers are not the paper's: each cause measured as B minus A (docs/evaluation.md)
+    - {cause: database size, a: {pair: summer@region__winter, method: raw alexnet_caffenet}, b: {pair: summer__winter, method: raw alexnet_caffenet}}
+    - {cause: database size, a: {pair: summer@region__winter, method: cae alexnet_caffenet 128-128-128_c1}, b: {pair: summer__winter, method: cae alexnet_caffenet 128-128-128_c1}}
+    - {cause: tunnel frames, a: {pair: summer@region__winter, method: raw alexnet_caffenet}, b: {pair: summer@region__winter@lit, method: raw alexnet_caffenet}}
+    - {cause: tunnel frames, a: {pair: summer@region__winter, method: cae alexnet_caffenet 128-128-128_c1}, b: {pair: summer@region__winter@lit, method: cae alexnet_caffenet 128-128-128_c1}}
+    - {cause: thumbnails, a: {pair: day_left__night_right, method: raw alexnet_caffenet}, b: {pair: day_left_64x32__night_right_64x32, method: raw alexnet_caffenet}}
+    - {cause: thumbnails, a: {pair: day_left__night_right, method: cae alexnet_caffenet 128-128-128_c1}, b: {pair: day_left_64x32__night_right_64x32, method: cae alexnet_caffenet 128-128-128_c1}}
+    - {cause: thumbnails, a: {pair: day_right__night_right, method: raw alexnet_caffenet}, b: {pair: day_right_64x32__night_right_64x32, method: raw alexnet_caffenet}}
+    - {cause: thumbnails, a: {pair: day_right__night_right, method: cae alexnet_caffenet 128-128-128_c1}, b: {pair: day_right_64x32__night_right_64x32, method: cae alexnet_caffenet 128-128-128_c1}}
+    - {cause: recipe, a: {pair: summer@region__winter, method: cae alexnet_caffenet 128-128-128_c1}, b: {pair: summer@region__winter, method: cae alexnet_caffenet 128-128-128_c1_authors_s43}}
+    - {cause: dimension, a: {pair: summer@region__winter, method: cae alexnet_caffenet 128-128-128_c1_s43}, b: {pair: summer@region__winter, method: cae alexnet_caffenet 128-128-8_c1_s43}}
+    - {cause: dimension, a: {pair: summer@region__winter, method: cae alexnet_caffenet 128-128-128_c1_s43}, b: {pair: summer@region__winter, method: cae alexnet_caffenet 128-128-32_c1_s43}}
+    - {cause: dimension, a: {pair: summer@region__winter, method: cae alexnet_caffenet 128-128-128_c1_s43}, b: {pair: summer@region__winter, method: cae alexnet_caffenet 128-128-512_c1_s43}}

@@ -178,6 +178,29 @@ def test_extra_runs_are_new_cached_and_listed_with_the_others(raw):
     assert "train.extra[0].backbone names 'vgg16', which is not in features.backbones" in _error(raw)
 
 
+def test_recipe_runs_train_beside_the_extra_ones_with_their_own_settings(raw):
+    from caevpr.methods import cae_methods
+
+    b = raw["train"]["backbones"][0]
+    raw["train"]["extra"] = [{"backbone": b, "d1": 128, "d2": 128, "d3": 128, "variant": "c1", "seed": 44}]
+    authors = {"recipe": "authors", "backbone": b, "d1": 128, "d2": 128, "d3": 128, "variant": "c1", "seed": 43,
+               "batch_size": 128, "epochs": 50, "jitter": True}
+    raw["train"]["recipes"] = [authors]
+    assert "features.jitter_copies is 0" in _error(copy.deepcopy(raw))
+    raw["features"]["jitter_copies"] = 2
+    P = parse(copy.deepcopy(raw), "params.yaml")  # an extra run and a recipe of the same shape and seed are new CAEs
+    methods = cae_methods(P, b)
+    assert [m.config for m in methods][-2:] == [f"{b}_128-128-128_c1_s44", f"{b}_128-128-128_c1_authors_s43"]
+    assert methods[-1].label == "OursE 128-128-128 c1, authors recipe (4096-d)" and methods[-1].seed == 43
+    tp = P.train.recipe_for("authors")
+    assert (tp.batch_size, tp.epochs, tp.lr) == (128, 50, P.train.lr) and P.train.recipe_for("") is P.train
+    assert P.train.jitters("authors") and not P.train.jitters("")
+    raw["train"]["recipes"] = [authors, authors]
+    assert "listed twice" in _error(copy.deepcopy(raw))
+    raw["train"]["recipes"] = [authors, {**authors, "seed": 44, "epochs": 20}]
+    assert "one name, one recipe" in _error(copy.deepcopy(raw))
+
+
 def test_the_dvc_stages_of_extra_runs_are_those_of_the_matrix():
     """train_extra reuses the train stage's command, deps, params and outs (YAML aliases): one definition."""
     stages = yaml.safe_load((ROOT / "dvc.yaml").read_text())["stages"]

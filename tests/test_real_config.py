@@ -2,10 +2,13 @@
 on real Nordland and Gardens Point Walking (../shared/data), both read in place.
 
 The miniature changes only what it must: the first 200 frames of each Nordland season (linked in place, so
-the training region is 100 frames), the CAE widths (16, with d3 16 and 4, c2's 2) and 2 epochs, and one PCA
-dimension below the rank of so few training maps. Everything else is the configuration's: AlexNet at the
-paper's 480x640, all 200 places of the three Gardens Point traversals as an evaluation-only dataset, the four
-pairs, three seeds of the main CAE and the 1024-d and c2 variants through `train.extra`, every baseline.
+the training region is 100 frames), the CAE widths (16, with d3 16, 4, 1 and 64; c2's 2) and 2 epochs, 2
+colour-jittered copies instead of 4, and one PCA dimension below the rank of so few training maps. Everything
+else is the configuration's: AlexNet at the paper's 480x640, all 200 places of the three Gardens Point
+traversals as an evaluation-only dataset and again as 64x32 grey thumbnails, the eight pairs (Nordland's with
+and without its tunnel frames), three seeds of the main CAE, the other sizes and c2 through `train.extra`, the
+authors' recipe (batch 128, colour jitter) through `train.recipes`, every baseline and every measured cause of
+`report.differences`.
 At 480x640 the raw conv5 must find day_right vs night_right as the direct measurement in
 ../shared/weights/README.md does (0.660; random weights about 0.1)."""
 import json
@@ -21,11 +24,20 @@ pytestmark = [pytest.mark.pipeline, pytest.mark.real_data]
 REAL = yaml.safe_load((ROOT / "configs/real.yaml").read_text())
 FRAMES = range(10, 2010, 10)  # the first 200 frames of each season
 BACKBONE = "alexnet_caffenet"
-PAIRS = ["summer@region__winter", "summer__winter", "day_left__night_right", "day_right__night_right", "day_left__day_right"]
+PAIRS = ["summer@region__winter", "summer__winter", "summer@region__winter@lit", "day_left__night_right",
+         "day_right__night_right", "day_left__day_right", "day_left_64x32__night_right_64x32", "day_right_64x32__night_right_64x32"]
+SMALL = {128: 16, 32: 4, 12: 2, 8: 1, 512: 64}  # d3: the configuration's -> the miniature's
 
 
 def _small(extra: dict) -> dict:
-    return {**extra, "d1": 16, "d2": 16, "d3": {128: 16, 12: 2}[extra["d3"]]}
+    return {**extra, "d1": 16, "d2": 16, "d3": SMALL[extra["d3"]]}
+
+
+def _small_name(method: str) -> str:
+    """A method of report.differences with the miniature's widths (128-128-32 -> 16-16-4)."""
+    for d3, small in SMALL.items():
+        method = method.replace(f"128-128-{d3}_", f"16-16-{small}_")
+    return method
 
 
 @pytest.fixture(scope="module")
@@ -42,13 +54,18 @@ def repo(tmp_path_factory):
             b["weights"] = str(ROOT / b["weights"])
         p["train"].update(d1=[16], d2=[16], d3=[16, 4], epochs=2, eval_every=1)
         p["train"]["extra"] = [_small(e) for e in p["train"]["extra"]]
+        p["train"]["recipes"] = [{**_small(r), "epochs": 2} for r in p["train"]["recipes"]]  # batch 128 kept: 2 batches
+        p["features"]["jitter_copies"] = 2
         p["evaluate"]["pca_dims"] = [64]
+        for d in p["report"]["differences"]:
+            for side in ("a", "b"):
+                d[side]["method"] = _small_name(d[side]["method"])
 
     repo = copy_repo(tmp_path_factory.mktemp("repo"), miniature, "configs/real.yaml")
     log = dvc(repo, "repro")
     for stage in ("split", "features", "baselines", "report", f"train@{BACKBONE}-16-16-16-c1-43",
-                  f"train@{BACKBONE}-16-16-4-c1-43", *(f"train_extra@{i}" for i in range(3)),
-                  *(f"evaluate@{i}" for i in range(5))):
+                  f"train@{BACKBONE}-16-16-4-c1-43", *(f"train_extra@{i}" for i in range(5)), "train_recipe@0",
+                  *(f"evaluate@{i}" for i in range(len(PAIRS)))):
         assert f"Running stage '{stage}'" in log, stage
     return repo
 
@@ -95,9 +112,10 @@ def test_every_cae_of_the_configuration_is_scored_and_the_claims_can_be_tested(r
     methods = scores(repo, "day_left__night_right")["methods"]
     caes = sorted(m for m in methods if m.startswith("cae "))
     assert caes == sorted(f"cae {BACKBONE} {c}" for c in (
-        "16-16-16_c1_s43", "16-16-16_c1_s44", "16-16-16_c1_s45", "16-16-4_c1_s43", "16-16-2_c2_s43"))
+        "16-16-16_c1_s43", "16-16-16_c1_s44", "16-16-16_c1_s45", "16-16-4_c1_s43", "16-16-2_c2_s43", "16-16-1_c1_s43",
+        "16-16-64_c1_s43", "16-16-16_c1_authors_s43"))
     t3 = pd.read_csv(repo / "reports/tables/table3_results.csv")
-    main = t3[t3["Method"].str.startswith("OursA 16-16-16 c1") & ~t3["Method"].str.contains("whitening")]
+    main = t3[t3["Method"].str.startswith("OursA 16-16-16 c1 (")]
     assert len(main) == len(PAIRS) and (main["seeds"] == 3).all(), main
     whitened = t3[t3["Method"].str.startswith("OursA 16-16-16 c1 + whitening")]  # its codes whitened, three seeds too
     assert len(whitened) == len(PAIRS) and (whitened["seeds"] == 3).all(), whitened
@@ -107,3 +125,21 @@ def test_every_cae_of_the_configuration_is_scored_and_the_claims_can_be_tested(r
     vs = pd.read_csv(repo / "reports/tables/paper_vs_run.csv")
     alexnet = vs[(vs["dataset"] == "Nordland") & (vs["method"] == "AlexNet")]  # OursA's is 128-128-128: not in a miniature
     assert len(alexnet) == 4 and alexnet["this run"].notna().all() and alexnet["note"].str.contains(BACKBONE).all(), alexnet
+
+
+def test_every_cause_of_a_difference_from_the_paper_is_measured(repo):
+    """report.differences: thumbnails (Gardens Point full against degraded, the same 200 places), the database size
+    (the same queries against 1/2.5 of the frames), the tunnel frames (a subset of the queries), the recipe and the
+    dimension (two CAEs on one pair), each with an interval around its difference."""
+    t = pd.read_csv(repo / "reports/tables/differences.csv")
+    assert len(t) == len(REAL["report"]["differences"])
+    assert set(t["cause"]) == {"database size", "tunnel frames", "thumbnails", "recipe", "dimension"}
+    assert (t[t["cause"] == "thumbnails"]["queries (A / B)"] == "200 / 200").all()
+    tunnel = t[t["cause"] == "tunnel frames"]["queries (A / B)"].str.split(" / ", expand=True).astype(int)
+    assert (tunnel[1] <= tunnel[0]).all()
+    for _, row in t.iterrows():
+        value, low, high = map(float, row["ΔR@1 [95%]"].replace("[", "").replace("]", "").replace(",", "").split())
+        assert low <= value <= high and value == pytest.approx(row["R@1 B"] - row["R@1 A"], abs=2e-3), row
+    assert "mean of 3 seeds" in t[t["cause"] == "recipe"]["A"].iloc[0]
+    thumbs = json.loads((repo / f"data/features/{BACKBONE}-480x640/night_right_64x32/index.json").read_text())
+    assert thumbs["degrade"] == "grayscale 64x32"

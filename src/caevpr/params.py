@@ -341,7 +341,7 @@ class TrainParams(_Section):
     def _extra_runs_are_new(self):
         runs = self.runs()
         for i, e in enumerate(self.extra):
-            if runs.index(e.key) < len(runs) - len(self.extra) + i:
+            if runs.index(e.key) < len(runs) - len(self.recipes) - len(self.extra) + i:
                 raise ValueError(f"train.extra[{i}] {e.model_dump()} is already trained (by the lists or an earlier "
                                  f"entry of train.extra); remove it or change its seed")
         names = [r.recipe for r in self.recipes]
