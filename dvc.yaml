@@ -114,6 +114,8 @@ stages:
       - src/caevpr/machine.py
       - src/caevpr/params.py
       - src/caevpr/train.py
+      - src/caevpr/baselines.py     # a c1 CAE's whitening of its codes (baselines.code_whitening)
+      - src/caevpr/methods.py
       - src/caevpr/cae.py
       - src/caevpr/modelcard.py
       - src/caevpr/landing.py

@@ -45,7 +45,7 @@ def test_repro_runs_every_stage_then_is_a_no_op(repo, log):
               "reports/tables/table1_datasets.md", "data/split/split.csv", "data/split/pairs.json",
               "reports/02_features.html", f"{STORE}/night/maps.npy", f"{STORE}/night/index.json",
               f"reports/03_train_{CONFIG}.html", f"reports/figures/train_{CONFIG}.png", f"reports/train/{CONFIG}.csv",
-              f"data/models/{CONFIG}/last.pt", f"data/models/{CONFIG}/best.pt",
+              f"data/models/{CONFIG}/last.pt", f"data/models/{CONFIG}/best.pt", f"data/models/{CONFIG}/whitening.npz",
               "data/baselines/efficientnet_lite0/pca-256.npz", "reports/eval/night__snow/metrics.json",
               "reports/plots/night__snow/pr.csv", "reports/tables/validation_curves.csv", "reports/metrics/eval_night__snow.json", "reports/06_report.html",
               "reports/tables/table2_ablation.md", "reports/tables/table3_results.md",
@@ -54,6 +54,7 @@ def test_repro_runs_every_stage_then_is_a_no_op(repo, log):
                                                        "fig7_precision_recall") for ext in ("png", "pdf")]):
         assert (repo / f).is_file(), f
     assert "dbNight vs. qSnow" in (repo / "reports/tables/table1_datasets.md").read_text()
+    assert "PCA-fitted" not in log  # every evaluate stage loads the whitening the train stage made (baselines.code_whitening)
     assert json.loads((repo / STORE / "snow/index.json").read_text())["shape"][1:] == [112, 16, 12]
     summary = json.loads((repo / f"reports/metrics/train_{CONFIG}.json").read_text())
     assert summary["epochs"] == 2 and summary["dim"] == 4 * 1 * 1 and 0 <= summary["val_r1"] <= 1

@@ -297,3 +297,28 @@ def test_pairs_sharing_a_database_describe_it_once_with_the_same_recall(tmp_path
     shared = [T.pair_recall(model, stores, p, cache=cache) for p in (val, twin)]
     assert shared == alone
     assert sorted(described) == ["day", "night"]  # the database and the queries once each, not twice
+
+
+def test_a_c1_caes_whitening_is_made_once_from_its_weights_and_maps_as_the_evaluation_would_fit_it(tmp_path, monkeypatch):
+    """baselines.code_whitening (the train stage): the PCA of the CAE's codes of the training maps, saved in its folder;
+    the same as fitting it in the evaluate stage, taken up again only for the same weights and maps."""
+    from caevpr import baselines as B
+
+    _run(tmp_path, "run", _params(epochs=1))
+    split, stores = S.load(tmp_path / "split"), {n: F.open_store(tmp_path / "features" / n) for n in ("day", "night")}
+    maps = T.region_set(split, stores, "train")
+    model = T.load_model(tmp_path / "run" / T.LAST, maps.shape)
+    saved = B.code_whitening(model, maps, tmp_path / "run")
+    direct = B.fit_pca(maps, model.dim, transform=lambda m: model.describe(torch.from_numpy(m).float()).numpy())
+    assert np.array_equal(np.asarray(saved.components), direct.components) and np.array_equal(saved.mean, direct.mean)
+    assert (tmp_path / "run" / B.WHITENING).is_file()
+    monkeypatch.setattr(B, "fit_pca", lambda *a, **k: pytest.fail("refitted a whitening made from the same weights and maps"))
+    again = B.code_whitening(model, maps, tmp_path / "run")
+    assert np.array_equal(np.asarray(again.components), direct.components)
+    monkeypatch.undo()
+    _run(tmp_path, "run", _params(epochs=2))  # the weights change: the record no longer matches, so it is refitted
+    fitted = []
+    real_fit = B.fit_pca
+    monkeypatch.setattr(B, "fit_pca", lambda *a, **k: fitted.append(1) or real_fit(*a, **k))
+    B.code_whitening(T.load_model(tmp_path / "run" / T.LAST, maps.shape), maps, tmp_path / "run")
+    assert fitted == [1]

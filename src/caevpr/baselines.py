@@ -321,6 +321,33 @@ def fit_pca(maps, dim: int, out: str | Path | None = None, transform=None, exact
     return PCAModel.load(out)
 
 
+WHITENING = "whitening.npz"  # in a c1 CAE's model folder: the PCA of its codes of the training maps
+
+
+def code_whitening(model, maps, folder: str | Path) -> PCAModel:
+    """The PCA of a trained CAE's descriptors of the training maps `maps`, to as many components as its dimension
+    (capped at the rank): what "OursA + whitening" projects with, at the CAE's dimension and, by its first components,
+    at 1024. Made by the train stage and saved in the CAE's folder beside a record of the weights and maps it was
+    made from, so that each evaluate stage loads it rather than describing every training map again; a saved one
+    made from the same weights and maps is taken up as it is."""
+    import json
+
+    from .io import file_digest
+    from .train import LAST
+
+    folder = Path(folder)
+    made_from = {"weights": file_digest(folder / LAST), "maps": maps.fingerprint(), "dim": model.dim}
+    record = folder / "whitening.json"
+    if (folder / WHITENING).is_file() and record.is_file() and json.loads(record.read_text()) == made_from:
+        return PCAModel.load(folder / WHITENING)
+    device = next(model.parameters()).device
+    pca = fit_pca(maps, model.dim, out=folder / WHITENING,
+                  transform=lambda m: model.describe(torch.from_numpy(m).float().to(device)).cpu().numpy())
+    with atomic_write(record) as tmp:
+        Path(tmp).write_text(json.dumps(made_from))
+    return pca
+
+
 def fit_all(P, split, features_dir: str | Path, out: str | Path) -> "pd.DataFrame":
     """The baselines stage: a PCA per cached backbone and per `evaluate.pca_dims`, fitted on the training
     region's maps (never validation or test), saved as `<out>/<backbone>/pca-<dim>.npz`."""

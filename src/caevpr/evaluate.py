@@ -281,9 +281,9 @@ def write_results(pair: EvalPair, results: list[MethodResult], unavailable: list
 def load_context(P, available: list[Method], features_dir, baselines_dir, models_dir, store_names,
                  split=None) -> tuple[Context, list[Method]]:
     """Open what the methods need; returns the context and the methods with their actual dimensions (a PCA
-    fitted on fewer training maps than asked has as many components as maps). A whitened CAE's PCA is fitted
-    here, on the CAE's descriptors of the `split`'s training region (a few seconds per CAE: its codes of the
-    training maps), since it depends on the trained CAE, which the baselines stage does not read."""
+    fitted on fewer training maps than asked has as many components as maps). A whitened CAE's PCA is the one the
+    train stage saved in its folder (baselines.code_whitening), or for a folder made before it did, fitted here on
+    the CAE's descriptors of the `split`'s training region (its codes of every training map: minutes for AlexNet's)."""
     from dataclasses import replace
 
     from .features import open_stores
@@ -317,7 +317,10 @@ def load_context(P, available: list[Method], features_dir, baselines_dir, models
             if m.cae_config not in ctx.caes:
                 ctx.caes[m.cae_config] = load_model(Path(models_dir) / m.cae_config / LAST, shape)
             fit = ("cae", m.cae_config)  # one fit per CAE, to its largest whitening; the smaller are its first components
-            if fit not in ctx.pcas:
+            saved = Path(models_dir) / m.cae_config / baselines.WHITENING  # the train stage's (baselines.code_whitening)
+            if fit not in ctx.pcas and saved.is_file():
+                ctx.pcas[fit] = baselines.PCAModel.load(saved)
+            if fit not in ctx.pcas:  # a model folder made before the train stage saved it
                 codes = map_fn(Method("cae", m.backbone, 0, config=m.cae_config), ctx)
                 maps = region_set(split, ctx.stores[m.backbone], "train")
                 started = time.perf_counter()
