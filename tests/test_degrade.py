@@ -37,17 +37,18 @@ def test_a_degraded_image_is_the_luma_in_three_channels_shrunk_by_area():
 
 
 def _params(**degrade) -> dict:
+    """configs/real.yaml with its degraded Gardens Point entry (the last test dataset) degraded as given."""
     p = yaml.safe_load((ROOT / "configs/real.yaml").read_text())
-    p["data"]["test_datasets"].append({**p["data"]["test_datasets"][0], "degrade": degrade, "traversals": [
-        {"name": f"{t['name']}_64x32", "condition": f"{t['condition']}, 64x32", "folder": t["name"]}
-        for t in p["data"]["test_datasets"][0]["traversals"]]})
+    p["data"]["test_datasets"][-1]["degrade"] = degrade
     return p
 
 
 def test_degrade_params_are_checked_and_name_the_key():
     P = parse(_params(width=64, height=32))
     assert P.data.test_datasets[-1].degrade.degradation() == THUMB and P.data.degrade is None
-    with pytest.raises(ParamsError, match=r"data\.test_datasets\.1\.degrade\.width"):
+    assert P.data.test_datasets[0].degrade is None
+    last = len(P.data.test_datasets) - 1
+    with pytest.raises(ParamsError, match=rf"data\.test_datasets\.{last}\.degrade\.width"):
         parse(_params(width=2))
     with pytest.raises(ParamsError, match=r"degrade\.blur: unknown key"):
         parse(_params(blur=3))
