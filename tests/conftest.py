@@ -6,7 +6,7 @@ import shutil
 import subprocess
 import sys
 from pathlib import Path
-from typing import Callable
+from typing import Callable, Iterator
 
 import cv2
 import numpy as np
@@ -73,19 +73,38 @@ def write_sdk_run(root: Path, name: str, n: int = 5, seed: int = 0, gps_margin_u
 
 
 def dvc(cwd: Path, *args: str) -> str:
-    """Run `dvc <args>` in `cwd` with this interpreter's environment; fail the test with its log on error."""
+    """Run `dvc <args>` in `cwd` with this interpreter's environment; fail the test with the ends of its
+    output and error log on error (the error's own line is last; a whole log gets cut off before it)."""
     env = dict(os.environ, PATH=f"{Path(sys.executable).parent}{os.pathsep}{os.environ['PATH']}")
     out = subprocess.run([sys.executable, "-m", "dvc", *args], cwd=cwd, env=env, capture_output=True, text=True)
-    assert out.returncode == 0, f"dvc {' '.join(args)} failed:\n{out.stdout}\n{out.stderr}"
+    assert out.returncode == 0, (f"dvc {' '.join(args)} failed (exit {out.returncode}).\n"
+                                 f"end of its output:\n{out.stdout[-2000:]}\nend of its error log:\n{out.stderr[-6000:]}")
     return out.stdout + out.stderr
 
 
+@pytest.fixture(scope="module")
+def scratch(tmp_path_factory) -> Iterator[Callable[[str], Path]]:
+    """`scratch(name)`: a fresh folder for a module's copied repositories and worlds, removed once the
+    module is done. Kept all together, the suite's worlds outgrew a CI machine's disk (its last run failed
+    with every later test's setup); a failing test's log is in its report, not in the folder."""
+    made: list[Path] = []
+
+    def mktemp(name: str) -> Path:
+        made.append(tmp_path_factory.mktemp(name))
+        return made[-1]
+
+    yield mktemp
+    for path in made:
+        shutil.rmtree(path, ignore_errors=True)
+
+
 def copy_repo(dst: Path, edit: Callable[[dict], None], params_file: str = "params.yaml") -> Path:
-    """Copy the repository's tracked and untracked-unignored files (no results) into `dst` as a fresh git
-    repository, with `params_file` (edited by `edit`) as its params.yaml, committed (dvc exp run needs it)."""
+    """Copy the repository's tracked and untracked-unignored files (no results, no committed long runs'
+    checkpoints) into `dst` as a fresh git repository, with `params_file` (edited by `edit`) as its
+    params.yaml, committed (dvc exp run needs it)."""
     files = subprocess.run(["git", "ls-files", "-co", "--exclude-standard"], cwd=ROOT, capture_output=True, text=True, check=True).stdout.split()
     for f in files:
-        if f.startswith("reports/") or f == "dvc.lock" or not (ROOT / f).is_file():
+        if f.startswith(("reports/", "runs/")) or f == "dvc.lock" or not (ROOT / f).is_file():
             continue
         (dst / f).parent.mkdir(parents=True, exist_ok=True)
         shutil.copy2(ROOT / f, dst / f)

@@ -73,9 +73,9 @@ def _write(folder, images):
 
 
 @pytest.fixture(scope="module")
-def repo(tmp_path_factory):
+def repo(scratch):
     """`dvc repro` on a synthetic two-season dataset, as it is, degraded by the option and degraded by hand."""
-    data = tmp_path_factory.mktemp("thumbs")
+    data = scratch("thumbs")
     rng = np.random.default_rng(3)
     places = [smooth_rgb(rng, 96, 128) for _ in range(FRAMES)]
     seasons = {"summer": places, "winter": [np.clip(p.astype(int) * 0.6 + rng.integers(0, 40, p.shape), 0, 255).astype(np.uint8)
@@ -105,7 +105,7 @@ def repo(tmp_path_factory):
         p["evaluate"]["pca_dims"] = [8]
         p["report"].update(ablation_pair="summer__winter", paper_datasets={})
 
-    repo = copy_repo(tmp_path_factory.mktemp("repo"), miniature)
+    repo = copy_repo(scratch("repo"), miniature)
     dvc(repo, "repro")
     return repo
 

@@ -46,8 +46,8 @@ CONFIGS = [f"{b}-128-128-{d3}-{v}-43" for b in BACKBONES for d3 in D3 for v in (
 
 
 @pytest.fixture(scope="module")
-def world(tmp_path_factory) -> Path:
-    return make_world(tmp_path_factory.mktemp("datasets"), shared("nordland_trimmed"))
+def world(scratch) -> Path:
+    return make_world(scratch("datasets"), shared("nordland_trimmed"))
 
 
 def make_world(root: Path, nordland: Path | None) -> Path:
@@ -126,8 +126,8 @@ def _miniature(world: Path, kind: str = "robotcar_sdk", robotcar: str = "robotca
 
 
 @pytest.fixture(scope="module")
-def repo(world, tmp_path_factory):
-    repo = copy_repo(tmp_path_factory.mktemp("repo"), _miniature(world), "configs/paper.yaml")
+def repo(world, scratch):
+    repo = copy_repo(scratch("repo"), _miniature(world), "configs/paper.yaml")
     check = subprocess.run([sys.executable, "-m", "caevpr.config", "params.yaml", "--check"], cwd=repo,
                            capture_output=True, text=True)
     assert check.returncode == 0 and "every dataset and weights file is in place" in check.stdout, check.stderr
@@ -199,8 +199,8 @@ def test_figures_exist_and_name_the_datasets_they_show(repo):
 
 
 @pytest.fixture(scope="module")
-def authors_repo(world, tmp_path_factory):
-    repo = copy_repo(tmp_path_factory.mktemp("authors"), _miniature(world, "robotcar_authors", "robotcar_authors"),
+def authors_repo(world, scratch):
+    repo = copy_repo(scratch("authors"), _miniature(world, "robotcar_authors", "robotcar_authors"),
                      "configs/paper.yaml")
     log = dvc(repo, "repro", "train@alexnet_matconvnet-128-128-8-c2-43", "train@vgg16-128-128-128-c1-43")
     assert "Running stage 'split'" in log and "Running stage 'features'" in log

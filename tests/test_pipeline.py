@@ -17,13 +17,13 @@ pytestmark = pytest.mark.pipeline
 
 
 @pytest.fixture(scope="module")
-def repo(tmp_path_factory):
+def repo(scratch):
     def tiny(p):
         p["demo"].update(blocks=5, block_m=60.0, route_m=600.0, frame_m=10.0, width=96, height=72)
         p["features"].update(height=256, width=192, batch_size=8)  # lite0: a 16x12 map, the CAE's smallest grid family
         p["train"].update(d1=[8], d2=[8], d3=[4], epochs=2, batch_size=16, eval_every=1)
 
-    return copy_repo(tmp_path_factory.mktemp("repo"), tiny)
+    return copy_repo(scratch("repo"), tiny)
 
 
 STAGES = ("demo", "split", "features", "train@efficientnet_lite0-8-8-4-c1-43", "baselines", "evaluate@0", "evaluate@3", "report")

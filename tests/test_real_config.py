@@ -41,10 +41,10 @@ def _small_name(method: str) -> str:
 
 
 @pytest.fixture(scope="module")
-def repo(tmp_path_factory):
+def repo(scratch):
     shared("gardens_point_walking")
     shared_weights("alexnet_imagenet_uoguelph")
-    subset = nordland_subset(tmp_path_factory.mktemp("nordland_subset"), FRAMES)
+    subset = nordland_subset(scratch("nordland_subset"), FRAMES)
 
     def miniature(p):
         p["data"]["root"] = str(subset)
@@ -61,7 +61,7 @@ def repo(tmp_path_factory):
             for side in ("a", "b"):
                 d[side]["method"] = _small_name(d[side]["method"])
 
-    repo = copy_repo(tmp_path_factory.mktemp("repo"), miniature, "configs/real.yaml")
+    repo = copy_repo(scratch("repo"), miniature, "configs/real.yaml")
     log = dvc(repo, "repro")
     for stage in ("split", "features", "baselines", "report", f"train@{BACKBONE}-16-16-16-c1-43",
                   f"train@{BACKBONE}-16-16-4-c1-43", *(f"train_extra@{i}" for i in range(5)), "train_recipe@0",

@@ -18,8 +18,8 @@ CONFIG = "efficientnet_lite0_32-32-16_c1_s43"
 
 
 @pytest.fixture(scope="module")
-def repo(tmp_path_factory):
-    subset = nordland_subset(tmp_path_factory.mktemp("nordland_subset"), FRAMES)
+def repo(scratch):
+    subset = nordland_subset(scratch("nordland_subset"), FRAMES)
 
     def small(p):
         p["data"]["root"] = str(subset)
@@ -27,7 +27,7 @@ def repo(tmp_path_factory):
         p["train"].update(d1=[32], d2=[32], d3=[16], epochs=12, eval_every=4)
         p["evaluate"].update(pca_dims=[64], pooling=["gem"])
 
-    repo = copy_repo(tmp_path_factory.mktemp("repo"), small, "configs/nordland.yaml")
+    repo = copy_repo(scratch("repo"), small, "configs/nordland.yaml")
     log = dvc(repo, "repro")  # the whole pipeline: the demo stage only leaves a note (data.root is not the town)
     rendered = (repo / "reports/00_demo.ipynb").read_text()
     assert "Running stage 'demo'" in log and "rendering demo town" not in rendered and "'rendered': False" in rendered

@@ -50,8 +50,8 @@ def _dataset(root: Path) -> Path:
 
 
 @pytest.fixture(scope="module")
-def world(tmp_path_factory):
-    data = _dataset(tmp_path_factory.mktemp("dataset") / "nordland")
+def world(scratch):
+    data = _dataset(scratch("dataset") / "nordland")
     before = tree_hash(data)
 
     def tiny(p):
@@ -61,7 +61,7 @@ def world(tmp_path_factory):
         p["train"].update(d1=[8], d2=[8], d3=[4], epochs=2, batch_size=16, eval_every=1)
         p["evaluate"].update(pca_dims=[16], pooling=["gem"])
 
-    repo = copy_repo(tmp_path_factory.mktemp("repo"), tiny, "configs/nordland.yaml")
+    repo = copy_repo(scratch("repo"), tiny, "configs/nordland.yaml")
     dvc(repo, "repro", "report")
     first = {p.name: p.read_bytes() for p in (repo / "reports/metrics").glob("*.json")}
     return repo, data, before, first
