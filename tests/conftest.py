@@ -11,6 +11,7 @@ from typing import Callable, Iterator
 import cv2
 import numpy as np
 import pytest
+import torch
 import yaml
 
 from caevpr.images import mosaic_gbrg
@@ -70,6 +71,25 @@ def write_sdk_run(root: Path, name: str, n: int = 5, seed: int = 0, gps_margin_u
     north = np.full(len(ins_t), 5_735_000.0)
     write_ins(run / INS_FILE, ins_t, east, north)
     return ts, images, ins_t, east, north
+
+
+def tiny_model(root: Path) -> Path:
+    """A complete model folder `root/efficientnet_lite0_4-4-4_c1_s43` (card and last.pt): a random
+    EfficientNet-Lite0 at 256x192 and a tiny random CAE, for the command-line tools."""
+    from caevpr import modelcard
+    from caevpr.cae import CAE, CAEConfig
+
+    shape = (112, 16, 12)  # EfficientNet-Lite0's map at 256x192
+    folder = root / "efficientnet_lite0_4-4-4_c1_s43"
+    folder.mkdir()
+    torch.manual_seed(0)
+    cae = CAE(CAEConfig(shape, 4, 4, 4, "c1"))
+    torch.save({"config": {"d1": 4, "d2": 4, "d3": 4, "variant": "c1"}, "epoch": 1, "model": cae.state_dict()}, folder / "last.pt")
+    modelcard.write(folder, modelcard.ModelCard(
+        config=folder.name, backbone="efficientnet_lite0", weights="random", weights_identity="random:seed=0",
+        preprocess="inception", height=256, width=192, precision="fp32", image_format="rgb", in_shape=shape, d1=4,
+        d2=4, d3=4, variant="c1", seed=43, dim=cae.dim, epochs=1, training={"maps": 0}, validation={}, commit="test"))
+    return folder
 
 
 def dvc(cwd: Path, *args: str) -> str:

@@ -13,28 +13,14 @@ from pathlib import Path
 import cv2
 import numpy as np
 import pytest
-import torch
 
 from caevpr import cli, modelcard
 from caevpr import describe as D
-from caevpr.cae import CAE, CAEConfig
-from conftest import smooth_rgb
-
-H, W, SHAPE = 256, 192, (112, 16, 12)  # EfficientNet-Lite0's map at 256x192
-
+from conftest import smooth_rgb, tiny_model
 
 @pytest.fixture(scope="module")
 def model(tmp_path_factory) -> Path:
-    folder = tmp_path_factory.mktemp("models") / "efficientnet_lite0_4-4-4_c1_s43"
-    folder.mkdir()
-    torch.manual_seed(0)
-    cae = CAE(CAEConfig(SHAPE, 4, 4, 4, "c1"))
-    torch.save({"config": {"d1": 4, "d2": 4, "d3": 4, "variant": "c1"}, "epoch": 1, "model": cae.state_dict()}, folder / "last.pt")
-    modelcard.write(folder, modelcard.ModelCard(
-        config=folder.name, backbone="efficientnet_lite0", weights="random", weights_identity="random:seed=0",
-        preprocess="inception", height=H, width=W, precision="fp32", image_format="rgb", in_shape=SHAPE, d1=4, d2=4,
-        d3=4, variant="c1", seed=43, dim=cae.dim, epochs=1, training={"maps": 0}, validation={}, commit="test"))
-    return folder
+    return tiny_model(tmp_path_factory.mktemp("models"))
 
 
 @pytest.fixture(scope="module")

@@ -3,6 +3,7 @@
     caevpr describe --model data/models/<config> IMAGES... --out FILE   # .npy (+ .txt), .h5 (hloc) or .faiss
     caevpr match --database FILE --queries FILE [--top 5] [--out pairs.txt] [--pair db__query]
     caevpr info --model data/models/<config>
+    caevpr export --model data/models/<config> --onnx FILE.onnx            # the whole descriptor, one ONNX graph
 
 `python -m caevpr ...` is the same. Every failure names the file or option at fault and exits with status 2.
 """
@@ -102,6 +103,14 @@ def cmd_info(args) -> None:
     print(json.dumps(shown, indent=1))
 
 
+def cmd_export(args) -> None:
+    from .export import export
+
+    out = export(args.model, args.onnx, args.weights)
+    print(f"{out.path}: RGB float32 (N, 3, {out.height}, {out.width}) in 0..255 -> descriptor (N, {out.dim}); "
+          f"ONNX Runtime against PyTorch on a probe batch: cosine >= {out.min_cosine:.6f}")
+
+
 def parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="caevpr", description=__doc__.splitlines()[0])
     sub = ap.add_subparsers(dest="command", required=True)
@@ -132,6 +141,11 @@ def parser() -> argparse.ArgumentParser:
     i.add_argument("--model", required=True)
     i.add_argument("--eval", default="reports/eval", help="the evaluation's saved results")
     i.set_defaults(fn=cmd_info)
+    e = sub.add_parser("export", help="the whole descriptor (pixels to L2-normalised code) as one ONNX graph")
+    e.add_argument("--model", required=True, help="a trained model folder, e.g. data/models/<config>")
+    e.add_argument("--onnx", required=True, help="the graph file to write, ending in .onnx")
+    e.add_argument("--weights", help="the backbone's weights file, where the model's are not at hand")
+    e.set_defaults(fn=cmd_export)
     return ap
 
 

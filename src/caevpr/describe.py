@@ -26,7 +26,8 @@ import torch
 from torch.utils.data import DataLoader
 
 from . import baselines, features
-from .backbones import WeightsError, load_backbone
+from .backbones import Backbone, WeightsError, load_backbone
+from .cae import CAE
 from .images import IMAGE_SUFFIXES, natural_key
 from .io import atomic_write
 from .modelcard import ModelCard, ModelError, read
@@ -87,6 +88,28 @@ def names_of(images: list[Path], root: str | Path | None = None) -> list[str]:
         raise ValueError(f"--root {root}: not a folder above every image (e.g. {images[0]})") from None
 
 
+def model_backbone(card: ModelCard, model_dir: str | Path, weights: str | None = None) -> Backbone:
+    """The frozen backbone a model was trained on, with its own weights (or `weights`, which must be the
+    same: the card's weights identity is checked), so that its maps are the ones the CAE learned."""
+    try:
+        backbone = load_backbone(card.backbone, weights or card.weights, card.preprocess)
+    except (WeightsError, FileNotFoundError, OSError) as err:
+        raise ModelError(f"{model_dir}: its backbone {card.backbone} needs the weights {weights or card.weights!r} "
+                         f"({card.weights_identity}), which cannot be loaded here: {err}; pass --weights FILE") from err
+    if backbone.weights != card.weights_identity:
+        raise ModelError(f"{model_dir}: trained on {card.backbone} maps made with weights {card.weights_identity}, but "
+                         f"{weights or card.weights!r} gives {backbone.weights}; pass --weights with the model's own weights")
+    return backbone
+
+
+def model_cae(card: ModelCard, model_dir: str | Path) -> CAE:
+    """The model folder's trained CAE (its evaluated, last-epoch weights), in eval mode."""
+    path = Path(model_dir) / LAST
+    if not path.is_file():
+        raise ModelError(f"{path}: no trained weights; this model folder is incomplete (dvc repro)")
+    return load_model(path, card.in_shape)
+
+
 class Describer:
     """Turns images into descriptors with one trained model folder and one method."""
 
@@ -95,14 +118,7 @@ class Describer:
         self.card: ModelCard = read(model_dir)
         c = self.card
         self.device = features.choose_device(device)
-        try:
-            self.backbone = load_backbone(c.backbone, weights or c.weights, c.preprocess)
-        except (WeightsError, FileNotFoundError, OSError) as err:
-            raise ModelError(f"{model_dir}: its backbone {c.backbone} needs the weights {weights or c.weights!r} "
-                             f"({c.weights_identity}), which cannot be loaded here: {err}; pass --weights FILE") from err
-        if self.backbone.weights != c.weights_identity:
-            raise ModelError(f"{model_dir}: trained on {c.backbone} maps made with weights {c.weights_identity}, but "
-                             f"{weights or c.weights!r} gives {self.backbone.weights}; pass --weights with the model's own weights")
+        self.backbone = model_backbone(c, model_dir, weights)
         want = c.precision
         self.precision = features.precision(want != "fp32", self.device)
         if self.precision != want:
@@ -120,9 +136,7 @@ class Describer:
         c, ctx = self.card, Context(stores={})
         kind, _, dim = method.rpartition("-")
         if method == "cae":
-            if not (model_dir / LAST).is_file():
-                raise ModelError(f"{model_dir / LAST}: no trained weights; this model folder is incomplete (dvc repro)")
-            ctx.caes[c.config] = load_model(model_dir / LAST, c.in_shape).to(self.device)
+            ctx.caes[c.config] = model_cae(c, model_dir).to(self.device)
             return map_fn(Method("cae", c.backbone, c.dim, config=c.config), ctx)
         if method == "raw" or method in baselines.POOLINGS:
             return map_fn(Method(method, c.backbone, 0), ctx)
