@@ -5,19 +5,27 @@ import hashlib
 import json
 import shutil
 import subprocess
+from dataclasses import replace
 from pathlib import Path
 
+import cv2
+import numpy as np
 import pytest
 import yaml
 
+from caevpr import cli, modelcard
+from caevpr import describe as D
 from caevpr.publish import PublishError, main, publish
+from conftest import smooth_rgb, tiny_model
 
 ROOT = Path(__file__).resolve().parents[1]
 
 
 @pytest.fixture()
 def run(tmp_path) -> Path:
-    """A copy of the committed default run's pipeline files and reports/ (no data: publishing reads none)."""
+    """A copy of the committed default run's pipeline files and reports/, and, for each model folder its train
+    stages recorded, a tiny model standing in for it (the default run's weights are not committed): a card named
+    as the run's model, its weights, and the DVC directory manifest that dvc.lock's hash points to."""
     run = tmp_path / "run"
     run.mkdir()
     for f in ("dvc.yaml", "dvc.lock", "params.yaml"):
@@ -25,6 +33,24 @@ def run(tmp_path) -> Path:
     shutil.copytree(ROOT / ".dvc", run / ".dvc", ignore=shutil.ignore_patterns("cache", "tmp"))
     shutil.copytree(ROOT / "reports", run / "reports")
     subprocess.run(["git", "init", "-q"], cwd=run, check=True)
+    from dvc.repo import Repo
+
+    with Repo(str(run)) as repo:
+        current = {s.name for s in repo.index.stages}
+    lock = yaml.safe_load((run / "dvc.lock").read_text())["stages"]
+    for stage in (s for name, s in lock.items() if name.startswith("train") and name in current):
+        out = next(o for o in stage["outs"] if o["path"].startswith("data/models/"))
+        folder = run / out["path"]
+        (tmp_path / "tiny" / folder.name).mkdir(parents=True)
+        tiny = tiny_model(tmp_path / "tiny" / folder.name)
+        folder.mkdir(parents=True)
+        card = modelcard.read(tiny)
+        modelcard.write(folder, replace(card, config=folder.name))
+        shutil.copyfile(tiny / "last.pt", folder / "last.pt")
+        manifest = run / ".dvc/cache/files/md5" / out["md5"][:2] / out["md5"][2:]
+        manifest.parent.mkdir(parents=True, exist_ok=True)
+        manifest.write_text(json.dumps([{"md5": hashlib.md5((folder / f).read_bytes()).hexdigest(), "relpath": f}
+                                        for f in ("last.pt", "model.json")]))
     return run
 
 
@@ -34,7 +60,7 @@ def test_publishes_the_tables_figures_metrics_and_provenance_as_the_run_wrote_th
                  "fig5_ap_vs_dimension.png", "fig7_precision_recall.png", "tables/table3_results.csv",
                  "metrics/eval_night__snow.json", "provenance/04_baselines.json", "params.yaml", "dvc.lock"):
         assert (out / name).is_file(), name
-    copied = [f for f in out.rglob("*") if f.is_file() and f.name != "README.md"]
+    copied = [f for f in out.rglob("*") if f.is_file() and f.name != "README.md" and "models" not in f.parts]
     for f in copied:
         rel = f.relative_to(out)
         source = next(p for p in (run / rel, *(run / "reports").rglob(rel.name)) if p.is_file())
@@ -102,3 +128,35 @@ def test_republishing_replaces_the_whole_folder(run, tmp_path):
     (out / "stale.md").write_text("left from an older publication")
     publish(run, "default", tmp_path / "results")
     assert not (out / "stale.md").exists() and (out / "README.md").is_file()
+
+
+def test_each_model_is_published_as_a_folder_that_caevpr_takes_as_it_is(run, tmp_path, capsys):
+    out = publish(run, "default", tmp_path / "results")
+    trained = sorted(p.parent for p in (run / "data/models").glob("*/model.json"))
+    assert sorted(p.name for p in (out / "models").iterdir()) == [p.name for p in trained] and trained
+    rng = np.random.default_rng(0)
+    images = []
+    for i in range(3):
+        images.append(tmp_path / f"img{i}.png")
+        cv2.imwrite(str(images[-1]), smooth_rgb(rng, 120, 160))
+    for source in trained:
+        published = out / "models" / source.name
+        assert sorted(f.name for f in published.iterdir()) == ["last.fp16.pt", "model.json", "test.json"]
+        assert (published / "model.json").read_bytes() == (source / "model.json").read_bytes()
+        assert (published / "last.fp16.pt").stat().st_size < 0.75 * (source / "last.pt").stat().st_size
+        # the float16 weights give the descriptors of the float32 ones
+        a = D.Describer(source).describe(images, tmp_path / f".a-{source.name}")
+        b = D.Describer(published).describe(images, tmp_path / f".b-{source.name}")
+        assert (a * b).sum(1).min() >= 0.9999
+        # caevpr info shows the run's test metrics of this model, from the folder alone
+        assert cli.main(["info", "--model", str(published), "--eval", str(tmp_path / "nowhere")]) == 0
+        shown = json.loads(capsys.readouterr().out)
+        saved = json.loads((run / "reports/eval/night__snow/metrics.json").read_text())["methods"][modelcard.read(source).method]
+        assert shown["test"]["dbNight vs. qSnow"]["R@1"] == round(saved["R@1"], 4)
+
+
+def test_a_model_whose_weights_changed_after_its_stage_is_refused(run, tmp_path):
+    last = next((run / "data/models").glob("*/last.pt"))
+    last.write_bytes(last.read_bytes() + b"\0")
+    with pytest.raises(PublishError, match="last.pt differs from what its stage wrote"):
+        publish(run, "default", tmp_path / "results")

@@ -97,9 +97,14 @@ def cmd_match(args) -> None:
 def cmd_info(args) -> None:
     from . import modelcard
 
+    from .describe import TEST_METRICS
+
     card = modelcard.read(args.model)
     shown = json.loads(card.to_json())
-    shown["test"] = modelcard.test_metrics(card, args.eval) or f"no saved evaluation of {card.method} under {args.eval}"
+    published = Path(args.model) / TEST_METRICS  # a published model folder carries its run's test metrics
+    shown["test"] = (modelcard.test_metrics(card, args.eval)
+                     or (json.loads(published.read_text()) if published.is_file() else None)
+                     or f"no saved evaluation of {card.method} under {args.eval}")
     print(json.dumps(shown, indent=1))
 
 

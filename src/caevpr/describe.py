@@ -35,6 +35,8 @@ from .progress import progress
 from .train import LAST, load_model
 
 SUFFIXES = (".npy", ".h5", ".faiss")
+COMPACT = "last.fp16.pt"  # a published model folder's weights (caevpr.publish), beside its model.json
+TEST_METRICS = "test.json"  # a published model folder's test metrics per pair, from its run's evaluation
 
 
 @dataclass
@@ -102,12 +104,23 @@ def model_backbone(card: ModelCard, model_dir: str | Path, weights: str | None =
     return backbone
 
 
+def save_compact(last: str | Path, path: str | Path) -> None:
+    """Write a checkpoint's weights rounded to float16 (half the size of `last.pt`, a quarter of the optimiser
+    state beside it), with its configuration and epoch: what a published model folder keeps."""
+    ckpt = torch.load(last, map_location="cpu", weights_only=True)
+    compact = {"config": ckpt["config"], "epoch": ckpt["epoch"],
+               "model": {k: v.half() if v.is_floating_point() else v for k, v in ckpt["model"].items()}}
+    with atomic_write(path) as tmp:
+        torch.save(compact, tmp)
+
+
 def model_cae(card: ModelCard, model_dir: str | Path) -> CAE:
-    """The model folder's trained CAE (its evaluated, last-epoch weights), in eval mode."""
-    path = Path(model_dir) / LAST
-    if not path.is_file():
-        raise ModelError(f"{path}: no trained weights; this model folder is incomplete (dvc repro)")
-    return load_model(path, card.in_shape)
+    """The model folder's trained CAE (its evaluated, last-epoch weights: `last.pt`, or `last.fp16.pt` in a
+    published folder, computed in float32 either way), in eval mode."""
+    for name in (LAST, COMPACT):
+        if (Path(model_dir) / name).is_file():
+            return load_model(Path(model_dir) / name, card.in_shape).float()
+    raise ModelError(f"{Path(model_dir) / LAST}: no trained weights; this model folder is incomplete (dvc repro)")
 
 
 class Describer:

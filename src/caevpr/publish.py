@@ -1,6 +1,7 @@
 """Publish a finished run into `docs/results/<name>/`: its tables, figures, metrics, training histories and
 every stage's provenance, each file checked against the run's dvc.lock, with a README naming per stage the
-commit, the machine and the seconds it ran.
+commit, the machine and the seconds it ran; and each trained CAE as a compact model folder (card, float16
+last-epoch weights, test metrics) that `caevpr describe` takes as it is.
 
     python -m caevpr.publish RUN_DIR NAME [--to docs/results]
 
@@ -34,6 +35,7 @@ PUBLISHED = (
     ("metrics/*.json", "metrics", True), ("train/*.csv", "train", False),
     ("provenance/*.json", "provenance", True),
 )
+MODELS = "data/models"
 NEEDED_TABLES = ("table1_datasets", "table3_results", "comparisons", "claims", "paper_vs_run", "headline")
 
 
@@ -87,6 +89,57 @@ def locked_outs(run: Path) -> dict[str, str]:
     lock = yaml.safe_load(lock_file.read_text())["stages"]
     return {o["path"]: o["md5"] for name, stage in lock.items() if name in current
             for o in stage.get("outs", []) if "md5" in o and not o["md5"].endswith(".dir")}
+
+
+def locked_models(run: Path) -> dict[str, dict[str, str]]:
+    """model folder (data/models/<config>) -> {file name: md5} of what its train stage recorded, read from the
+    folder's DVC directory manifest in the run's cache, for the stages dvc.yaml defines now."""
+    from dvc.repo import Repo
+
+    with Repo(str(run)) as repo:
+        current = {s.name for s in repo.index.stages}
+    lock = yaml.safe_load((run / "dvc.lock").read_text())["stages"]
+    out = {}
+    for name, stage in lock.items():
+        for o in stage.get("outs", []) if name in current else []:
+            if not (o["path"].startswith(f"{MODELS}/") and o.get("md5", "").endswith(".dir")):
+                continue
+            manifest = run / ".dvc" / "cache" / "files" / "md5" / o["md5"][:2] / o["md5"][2:]
+            if not manifest.is_file():
+                raise PublishError(f"{manifest}: the file list of {o['path']} (stage {name}) is not in the run's DVC "
+                                   f"cache, so its weights cannot be checked; run `dvc commit {name}` in {run}")
+            out[o["path"]] = {e["relpath"]: e["md5"] for e in json.loads(manifest.read_text())}
+    return out
+
+
+def models(run: Path) -> list[Path]:
+    """The run's trained model folders, each checked: its card and last-epoch weights as its stage wrote them."""
+    from .describe import LAST
+    from .modelcard import CARD
+
+    found = []
+    for folder, files in sorted(locked_models(run).items()):
+        for f in (CARD, LAST):
+            if f not in files:
+                raise PublishError(f"{run / folder}: its train stage recorded no {f}; the model is not complete; "
+                                   f"run `dvc repro` in {run}")
+            if file_digest(run / folder / f, "md5") != files[f]:
+                raise PublishError(f"{run / folder / f} differs from what its stage wrote (dvc.lock); run `dvc repro` in {run}")
+        found.append(run / folder)
+    return found
+
+
+def publish_model(folder: Path, reports: Path, dst: Path) -> None:
+    """A model folder `caevpr describe / match / info / export` take as it is: the card, the last-epoch
+    weights in float16 and the run's test metrics of this model."""
+    from .describe import COMPACT, LAST, TEST_METRICS, save_compact
+    from .modelcard import CARD, read, test_metrics
+
+    dst.mkdir(parents=True)
+    shutil.copyfile(folder / CARD, dst / CARD)
+    save_compact(folder / LAST, dst / COMPACT)
+    with atomic_write(dst / TEST_METRICS) as t:
+        t.write_text(json.dumps(test_metrics(read(folder), reports / "eval"), indent=1))
 
 
 def stages(reports: Path) -> list[Stage]:
@@ -153,7 +206,9 @@ def readme(name: str, source: str, runs: list[Stage]) -> str:
         "",
         "Here: the tables (Markdown; CSV in `tables/`), Figures 4-7 and the training curves, `metrics/` (what",
         "`dvc metrics show` reads), `train/` (per-epoch training histories), `provenance/` (one file per stage",
-        "notebook), and the run's `params.yaml` and `dvc.lock`.",
+        "notebook), the run's `params.yaml` and `dvc.lock`, and `models/`: each trained CAE as a model folder that",
+        "`caevpr describe`, `match`, `info` and `export` take as it is (its card `model.json`, the last-epoch weights",
+        "rounded to float16 in `last.fp16.pt`, and its test metrics per pair in `test.json`).",
         "",
     ]
     return "\n".join(lines)
@@ -166,12 +221,15 @@ def publish(run: str | Path, name: str, to: str | Path = "docs/results") -> Path
         raise PublishError(f"publication name {name!r}: use a plain folder name such as 'nordland' or 'real_alexnet'")
     files = selected(run)
     verify(run, files)
+    trained = models(run)
     runs = stages(run / "reports")
     target = Path(to) / name
     with atomic_dir(target) as tmp:
         for f, folder in files:
             (tmp / folder).mkdir(parents=True, exist_ok=True)
             shutil.copyfile(f, tmp / folder / f.name)
+        for folder in trained:
+            publish_model(folder, run / "reports", tmp / "models" / folder.name)
         for extra in ("params.yaml", "dvc.lock"):
             shutil.copyfile(run / extra, tmp / extra)
         with atomic_write(tmp / "README.md") as t:
