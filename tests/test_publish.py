@@ -149,6 +149,7 @@ def test_each_model_is_published_as_a_folder_that_caevpr_takes_as_it_is(run, tmp
         b = D.Describer(published).describe(images, tmp_path / f".b-{source.name}")
         assert (a * b).sum(1).min() >= 0.9999
         # caevpr info shows the run's test metrics of this model, from the folder alone
+        capsys.readouterr()  # the describe bars above (on stdout where a kernel's modules are loaded, as after test_pipeline)
         assert cli.main(["info", "--model", str(published), "--eval", str(tmp_path / "nowhere")]) == 0
         shown = json.loads(capsys.readouterr().out)
         saved = json.loads((run / "reports/eval/night__snow/metrics.json").read_text())["methods"][modelcard.read(source).method]
