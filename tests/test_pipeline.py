@@ -2,7 +2,6 @@
 import json
 import os
 import re
-import subprocess
 import sys
 from pathlib import Path
 
@@ -281,26 +280,3 @@ def test_train_processes_2_makes_the_stage_train_under_torchrun(repo):
     assert "torch.distributed.run --standalone --nproc_per_node=2" in (repo / f"reports/03_train_{CONFIG}.ipynb").read_text()
     summary = json.loads((repo / f"reports/metrics/train_{CONFIG}.json").read_text())
     assert summary["epochs"] == 2 and 0 <= summary["val_r1"] <= 1
-
-
-def test_restore_puts_the_committed_default_run_back_after_another_configuration_ran(repo):
-    """Issue 45: another configuration's `dvc repro` rewrites params.yaml, dvc.lock, reports/ and data/;
-    `python -m caevpr.config --restore` gives back the committed run, files and data alike."""
-    git = ["git", "-c", "user.name=test", "-c", "user.email=test@example.com"]
-    dvc(repo, "repro")  # the run as the tests before left it, committed as the default run
-    subprocess.run([*git, "add", "-A"], cwd=repo, check=True)
-    subprocess.run([*git, "commit", "-q", "-m", "the default run"], cwd=repo, check=True)
-    weights = repo / f"data/models/{CONFIG}" / T.LAST
-    committed = weights.read_bytes()
-    p = yaml.safe_load((repo / "params.yaml").read_text())
-    p["train"].update(epochs=3, processes=1)  # another configuration
-    (repo / "params.yaml").write_text(yaml.safe_dump(p, sort_keys=False))
-    dvc(repo, "repro", "train@efficientnet_lite0-8-8-4-c1-43")
-    changed = subprocess.run(["git", "status", "--porcelain"], cwd=repo, capture_output=True, text=True).stdout
-    assert "params.yaml" in changed and "dvc.lock" in changed and "reports/" in changed
-    assert weights.read_bytes() != committed
-    out = subprocess.run([sys.executable, "-m", "caevpr.config", "--restore"], cwd=repo, capture_output=True, text=True)
-    assert out.returncode == 0, out.stderr
-    assert subprocess.run(["git", "status", "--porcelain"], cwd=repo, capture_output=True, text=True).stdout == ""
-    assert weights.read_bytes() == committed
-    assert "up to date" in dvc(repo, "status")

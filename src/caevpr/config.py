@@ -2,20 +2,14 @@
 
     python -m caevpr.config configs/paper.yaml      # check, then make it params.yaml; then: dvc repro
     python -m caevpr.config --check configs/paper.yaml
-    python -m caevpr.config --restore               # put the committed default run back
 
 Everything missing is listed at once, each with the path where it was looked for, before any work is
-done; params.yaml is replaced (atomically) only when nothing is missing. `dvc repro` of another
-configuration then overwrites the committed default run (params.yaml, dvc.lock, reports/); `--restore`
-puts all of it back: the files from git's HEAD, reports/ files that run added removed, and data/ checked
-out from DVC's local cache as HEAD's dvc.lock records it (what the cache lacks, `dvc repro` remakes).
-For a long run beside the default, use `python -m caevpr.longrun` (its own worktree) instead.
+done; params.yaml is replaced (atomically) only when nothing is missing.
 """
 from __future__ import annotations
 
 import argparse
 import shutil
-import subprocess
 import sys
 from pathlib import Path
 
@@ -46,37 +40,12 @@ def missing(P) -> list[str]:
     return out
 
 
-COMMITTED_RUN = ("params.yaml", "dvc.lock", "reports")  # what `dvc repro` of another configuration rewrites
-
-
-def restore(repo: str | Path = ".") -> bool:
-    """Put the committed default run back in `repo`: COMMITTED_RUN as git's HEAD has it (reports/ files that
-    HEAD lacks removed), then data/ as HEAD's dvc.lock records it, from DVC's local cache. Returns whether the
-    cache held every output (when not, `dvc repro` remakes the rest)."""
-    git = ["git", "-C", str(repo)]
-    subprocess.run([*git, "checkout", "HEAD", "--", *COMMITTED_RUN], check=True)
-    subprocess.run([*git, "clean", "-fdq", "--", "reports"], check=True)  # untracked outputs of the other run; ignored files stay
-    out = subprocess.run([sys.executable, "-m", "dvc", "checkout", "--quiet"], cwd=repo, capture_output=True, text=True)
-    if out.returncode:
-        print(out.stderr.strip(), file=sys.stderr)
-    return out.returncode == 0
-
-
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description="Check a configuration's datasets and weights, then make it params.yaml.")
-    ap.add_argument("config", nargs="?", help="a params file, e.g. configs/paper.yaml")
-    ap.add_argument("--restore", action="store_true",
-                    help="put the committed default run back (params.yaml, dvc.lock, reports/ from git; data/ from DVC's cache)")
+    ap.add_argument("config", help="a params file, e.g. configs/paper.yaml")
     ap.add_argument("--check", action="store_true", help="only check; leave params.yaml as it is")
     ap.add_argument("--to", default=str(params_module.DEFAULT_PATH), help="the params file to write (default: params.yaml)")
     args = ap.parse_args(argv)
-    if args.restore:
-        complete = restore()
-        print("restored the committed default run: params.yaml, dvc.lock and reports/ from git's HEAD, data/ from DVC's cache"
-              + ("" if complete else "; some outputs were not in the cache: `dvc repro` remakes them"))
-        return 0 if complete else 1
-    if not args.config:
-        ap.error("give a configuration file (e.g. configs/paper.yaml) or --restore")
     try:
         P = params_module.load(args.config)
     except params_module.ParamsError as err:
@@ -94,8 +63,7 @@ def main(argv: list[str] | None = None) -> int:
         return 0
     with atomic_write(Path(args.to)) as tmp:
         shutil.copyfile(args.config, tmp)
-    print(f"{args.config}: every dataset and weights file is in place; copied to {args.to}. Next: dvc repro "
-          f"(it replaces the committed default run's dvc.lock and reports/; `python -m caevpr.config --restore` puts it back)")
+    print(f"{args.config}: every dataset and weights file is in place; copied to {args.to}. Next: dvc repro")
     return 0
 
 
