@@ -83,10 +83,10 @@ def export(model_dir: str | Path, path: str | Path, weights: str | None = None, 
     Runtime gives the PyTorch descriptors (cosine >= MIN_COSINE) on `probe` random images."""
     import onnx
 
-    net, card = descriptor_net(model_dir, weights)
     path = Path(path)
-    if path.suffix != ".onnx":
+    if path.suffix != ".onnx":  # before the model is loaded: a bad name costs nothing
         raise ValueError(f"--onnx {path}: the file name must end in .onnx")
+    net, card = descriptor_net(model_dir, weights)
     path.parent.mkdir(parents=True, exist_ok=True)
     x = torch.rand(probe, 3, card.height, card.width, generator=torch.Generator().manual_seed(seed)) * 255
     with torch.no_grad():
