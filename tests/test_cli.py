@@ -135,6 +135,28 @@ def test_match_writes_hloc_pairs_and_refuses_descriptors_of_another_dimension(mo
     assert code == 2 and f"{tmp_path / 'other.npy'}: 7-d descriptors" in err and "db.npy holds 4-d" in err.replace(str(tmp_path) + "/", "")
 
 
+def test_match_scores_vpr_bench_ground_truth_and_refuses_one_that_does_not_fit(model, images, tmp_path, capsys):
+    """--truth: VPR-Bench's `[query index, [database indices]]` rows; the database as its own queries finds
+    each image first, so the identity is all right and a shift by one all wrong."""
+    assert _run(capsys, "describe", "--model", model, images / "db", "--out", tmp_path / "db.npy")[0] == 0
+    for shift, r1 in ((0, "1.0000"), (1, "0.0000")):
+        gt = np.empty((5, 2), dtype=object)
+        for i in range(5):
+            gt[i] = [i, [(i + shift) % 5, 7]]  # 7: beyond the database, as VPR-Bench pads its windows
+        np.save(tmp_path / "gt.npy", gt, allow_pickle=True)
+        code, _, err = _run(capsys, "match", "--database", tmp_path / "db.npy", "--queries", tmp_path / "db.npy",
+                            "--top", 1, "--truth", tmp_path / "gt.npy")
+        assert code == 0 and f"(5 queries): R@1 {r1}" in err, err
+    np.save(tmp_path / "short.npy", gt[:3], allow_pickle=True)
+    code, _, err = _run(capsys, "match", "--database", tmp_path / "db.npy", "--queries", tmp_path / "db.npy",
+                        "--truth", tmp_path / "short.npy")
+    assert code == 2 and "short.npy: no ground truth for 2 of the 5 queries" in err, err
+    np.save(tmp_path / "flat.npy", np.arange(5))
+    code, _, err = _run(capsys, "match", "--database", tmp_path / "db.npy", "--queries", tmp_path / "db.npy",
+                        "--truth", tmp_path / "flat.npy")
+    assert code == 2 and "flat.npy: not VPR-Bench ground truth" in err, err
+
+
 def test_bad_input_stops_with_a_message_naming_it(model, images, tmp_path, capsys):
     code, _, err = _run(capsys, "describe", "--model", tmp_path / "nope", images / "db", "--out", tmp_path / "x.npy")
     assert code == 2 and f"{tmp_path / 'nope'}: no such model folder" in err

@@ -52,6 +52,26 @@ def _resolve(names: list[str], images: list[str], what: str) -> np.ndarray:
     return out
 
 
+def truth(path: str | Path, n_queries: int, n_database: int) -> list[np.ndarray]:
+    """VPR-Bench's ground truth (`ground_truth_*.npy`: one row `[query index, [database indices]]` per query,
+    indices in the order of the image lists, as `describe` lists a folder), as each query row's positives;
+    indices beyond the database (VPR-Bench pads windows at the ends) are dropped."""
+    rows = np.load(path, allow_pickle=True)
+    if rows.ndim != 2 or rows.shape[1] != 2:
+        raise ValueError(f"{path}: not VPR-Bench ground truth (rows of [query index, [database indices]]), "
+                         f"but an array of shape {rows.shape}")
+    out = [np.zeros(0, np.int64)] * n_queries
+    for i, pos in rows:
+        if not 0 <= int(i) < n_queries:
+            raise ValueError(f"{path}: query index {int(i)}, but the query file holds {n_queries} descriptors; "
+                             f"describe the ground truth's query images, all of them")
+        pos = np.asarray(pos, dtype=np.int64).reshape(-1)
+        out[int(i)] = pos[(pos >= 0) & (pos < n_database)]
+    if missing := n_queries - len({int(i) for i in rows[:, 0]}):
+        raise ValueError(f"{path}: no ground truth for {missing} of the {n_queries} queries in the query file")
+    return out
+
+
 def cmd_match(args) -> None:
     from . import describe as D
     from . import metrics, retrieval
@@ -73,6 +93,12 @@ def cmd_match(args) -> None:
         for i in range(len(q.names)):
             for j, s in zip(nn.index[i], nn.similarity[i]):
                 print(f"{q.names[i]} {db.names[j]} {s:.6f}")
+    if args.truth:
+        positives = truth(args.truth, len(q.names), len(db.names))
+        ns = [n for n in (1, 5, 10, 20) if n <= k]
+        recall = metrics.recall_at_n(nn, positives, ns)
+        print(f"{args.truth} ({len(q.names)} queries): " + ", ".join(f"R@{n} {r:.4f}" for n, r in recall.items()),
+              file=sys.stderr)
     if args.pair:
         from . import split
 
@@ -141,6 +167,8 @@ def parser() -> argparse.ArgumentParser:
     m.add_argument("--chunk", type=int, default=1024, help="query rows per block of the search (bounds its memory)")
     m.add_argument("--pair", help="also score Recall@N against this test pair of the split, e.g. summer__winter")
     m.add_argument("--split", default="data/split")
+    m.add_argument("--truth", help="also score Recall@N against VPR-Bench ground truth (ground_truth_*.npy): "
+                                   "query and database rows in the order of the image lists")
     m.set_defaults(fn=cmd_match)
     i = sub.add_parser("info", help="the model card of a trained model, with its test metrics where saved")
     i.add_argument("--model", required=True)
