@@ -72,6 +72,28 @@ def test_start_restores_and_save_brings_back(repo):
     assert torch.load(here / "state.pt", weights_only=True)["epoch"] == 9
 
 
+def test_start_takes_a_checkpoint_that_left_the_tree_from_gits_history(repo):
+    """Issue 45: a published run's checkpoints leave the tree; a later piece of the run (new CAEs beside the
+    finished ones) still starts from them, as the last commit that held them had them."""
+    root, run = repo
+    git = ["git", "-C", str(root), "-c", "user.name=t", "-c", "user.email=t@t"]
+    (run / "pieces.csv").write_text("date,config,from_epoch,to_epoch,seconds,commit,machine\n"
+                                    "2026-12-19,cae_s43,1,5,50.0,abc1234,a machine\n")
+    kept = (run / "models" / "cae_s43" / "best.pt").read_bytes()
+    subprocess.run([*git, "add", "."], check=True)
+    subprocess.run([*git, "rm", "-rq", "runs/r/models"], check=True)
+    subprocess.run([*git, "commit", "-qm", "the run is published: its checkpoints leave the tree"], check=True)
+    assert not (run / "models").exists()
+    here = longrun.start(run, root) / "data" / "models" / "cae_s43"
+    assert torch.load(here / "state.pt", weights_only=True)["epoch"] == 5 and (here / "best.pt").read_bytes() == kept
+    torch.save(state(9), here / "state.pt")  # the worktree's own, further on: a second start leaves it
+    longrun.start(run, root)
+    assert torch.load(here / "state.pt", weights_only=True)["epoch"] == 9
+    (run / "pieces.csv").write_text((run / "pieces.csv").read_text() + "2026-12-20,never_saved_s43,1,2,5.0,abc1234,m\n")
+    with pytest.raises(longrun.LongRunError, match="names never_saved_s43, but git's history holds no"):
+        longrun.start(run, root)
+
+
 def test_start_moves_worktree_to_head_and_keeps_its_lock(repo):
     root, run = repo
     tree = longrun.start(run, root)

@@ -7,8 +7,9 @@ worktree `.runs/<name>` (git-ignored), where `dvc repro` recomputes the features
     cd .runs/real && . .venv/bin/activate && PYTHONPATH=$PWD/src nice dvc repro
     python -m caevpr.longrun save runs/real    # checkpoints further on than the saved ones, back
 
-Resuming is train.py's: a checkpoint is taken up only when its identity (code version, configuration, seed,
-precision, the stores' weights and images) is this run's. `runs/<name>/pieces.csv` says which epochs ran
+A published run's checkpoints leave the tree (issue 45); `start` takes them back from git's history for any
+CAE that pieces.csv names and the worktree lacks. Resuming is train.py's: a checkpoint is taken up only when
+its identity (code version, configuration, seed, precision, the stores' weights and images) is this run's. `runs/<name>/pieces.csv` says which epochs ran
 on which machine and commit.
 """
 from __future__ import annotations
@@ -145,7 +146,37 @@ def start(run: str | Path, root: str | Path = ".") -> Path:
         if mine and (theirs is None or mine.epoch > theirs.epoch):
             _copy([saved / f for f in SAVED if (saved / f).is_file()], here)
             print(f"{saved.name}: checkpoint after epoch {mine.epoch} restored")
+    for config in from_history(run, root):
+        if Progress.of(tree / MODELS / config) is None:
+            epoch = restore_from_history(run, root, config, tree / MODELS / config)
+            print(f"{config}: checkpoint after epoch {epoch} restored from git's history (it has left the tree)")
     return tree
+
+
+def from_history(run: Path, root: Path) -> list[str]:
+    """The CAEs pieces.csv names whose checkpoints are no longer in the tree: a finished run's leave it once
+    it is published (issue 45), and stay in git's history."""
+    pieces = run / "pieces.csv"
+    if not pieces.is_file():
+        return []
+    return [c for c in dict.fromkeys(read_pieces(pieces)["config"]) if not (run / "models" / c / "state.pt").is_file()]
+
+
+def restore_from_history(run: Path, root: Path, config: str, to: Path) -> int:
+    """Write `config`'s checkpoint files as the last commit that added or changed them had them into `to`;
+    returns its epoch."""
+    rel = (run / "models" / config).relative_to(root).as_posix()
+    commit = _git(root, "log", "-1", "--diff-filter=AM", "--format=%H", "--", f"{rel}/state.pt")
+    if not commit:
+        raise LongRunError(f"{run / 'pieces.csv'} names {config}, but git's history holds no {rel}/state.pt: "
+                           f"its training starts again from epoch 1 once the row is removed from pieces.csv")
+    to.mkdir(parents=True, exist_ok=True)
+    for f in SAVED:
+        blob = subprocess.run(["git", "-C", str(root), "show", f"{commit}:{rel}/{f}"], capture_output=True)
+        if blob.returncode == 0:
+            with atomic_write(to / f, needed=len(blob.stdout)) as tmp:
+                Path(tmp).write_bytes(blob.stdout)
+    return Progress.of(to).epoch
 
 
 def read_pieces(path: Path) -> pd.DataFrame:
