@@ -297,6 +297,13 @@ def test_the_claims_table_gives_each_claim_a_verdict_from_the_saved_results():
     assert "AP(1024-d) - AP(4096-d) -0.005 [-0.015, +0.045]" in t.loc[nearly, "evidence"]
     assert v["The c1 encoder beats c2 (Table 2)"] == "cannot be tested here"
     assert v["The CAE has a higher recall at 100% precision than the baselines (Figure 7)"] == "holds"
+    whitened = _scores([("a", "cae_whiten b 8-8-64_c1+w1024", "OursE 8-8-64 c1 + whitening (1024-d)", 1024, 0.6, 0.5,
+                         0.5, 0.40, 0.3)])  # the CAE's own codes whitened: not a baseline it must beat
+    with_whitened = claims.check(pd.concat([scores, whitened], ignore_index=True), comps).set_index("claim")["verdict"]
+    assert with_whitened["The CAE has a higher recall at 100% precision than the baselines (Figure 7)"] == "holds"
+    whitened["method"] = "pca_whiten b 1024"  # a baseline that high: the claim fails
+    with_pca = claims.check(pd.concat([scores, whitened], ignore_index=True), comps).set_index("claim")["verdict"]
+    assert with_pca["The CAE has a higher recall at 100% precision than the baselines (Figure 7)"] == "does not hold"
     assert v["True and false matches are further apart in L2 distance than with the raw map (Figure 6)"] == "holds"
     assert t["evidence"].str.contains("stand-in backbone b").all()
     # the margin is stated, not the 4096-d CAE's own interval: a lower bound below -0.02 does not hold

@@ -91,7 +91,8 @@ def check(scores: pd.DataFrame, comparisons: pd.DataFrame, stand_in: str = "") -
     else:
         wins, total = 0, 0
         for _, c in big.iterrows():
-            base = scores[(scores["pair"] == c["pair"]) & ~scores["method"].str.startswith("cae ")]
+            # the baselines: not a CAE nor what is made of one (its whitened codes, `cae_whiten ...`)
+            base = scores[(scores["pair"] == c["pair"]) & ~scores["method"].str.startswith(("cae ", "cae_whiten "))]
             wins += int((c["R@100%P"] > base["R@100%P"]).all())
             total += 1
         add("The CAE has a higher recall at 100% precision than the baselines (Figure 7)",
