@@ -51,6 +51,8 @@ split:
   frame_window: 2
   frame_gap: 10
   pairs:
+  - database: summer@region
+    query: winter
   - database: summer
     query: winter
   - database: day_left
@@ -137,4 +139,4 @@ report:
   ablation_pair: summer__winter
   examples: 4
   paper_datasets:
-    summer__winter: Nordland
+    summer@region__winter: Nordland
