@@ -2,6 +2,7 @@
 import json
 import os
 import re
+import subprocess
 import sys
 from pathlib import Path
 
@@ -11,6 +12,7 @@ import torch
 import yaml
 
 from caevpr import train as T
+from caevpr.config import remove_strays, strays
 from conftest import copy_repo, dvc
 
 pytestmark = pytest.mark.pipeline
@@ -280,3 +282,43 @@ def test_train_processes_2_makes_the_stage_train_under_torchrun(repo):
     assert "torch.distributed.run --standalone --nproc_per_node=2" in (repo / f"reports/03_train_{CONFIG}.ipynb").read_text()
     summary = json.loads((repo / f"reports/metrics/train_{CONFIG}.json").read_text())
     assert summary["epochs"] == 2 and 0 <= summary["val_r1"] <= 1
+
+
+def test_restore_puts_the_committed_default_run_back_after_another_configuration_ran(repo):
+    """Issue 45: another configuration's `dvc repro` rewrites params.yaml, dvc.lock, reports/ and data/;
+    `python -m caevpr.config --restore` gives back the committed run, files and data alike."""
+    git = ["git", "-c", "user.name=test", "-c", "user.email=test@example.com"]
+    dvc(repo, "repro")  # the run as the tests before left it, committed as the default run, once the
+    if remove_strays(repo):  # CAEs the experiment before trained (outputs of no stage now) are gone, as in a
+        dvc(repo, "repro")  # committed run: evaluate depends on all of data/models
+    subprocess.run([*git, "add", "-A"], cwd=repo, check=True)
+    subprocess.run([*git, "commit", "-q", "-m", "the default run"], cwd=repo, check=True)
+    weights = repo / f"data/models/{CONFIG}" / T.LAST
+    committed = weights.read_bytes()
+    p = yaml.safe_load((repo / "params.yaml").read_text())
+    p["train"].update(epochs=3, processes=1)  # another configuration
+    (repo / "params.yaml").write_text(yaml.safe_dump(p, sort_keys=False))
+    dvc(repo, "repro", "train@efficientnet_lite0-8-8-4-c1-43")
+    other = repo / "data/models/efficientnet_lite0_8-8-2_c1_s43"  # what a configuration with other CAEs leaves
+    other.mkdir()
+    (other / "state.pt").write_bytes(b"another run's checkpoint")
+    (weights.parent / "notes.txt").write_text("a file another run added inside an output folder")
+    changed = subprocess.run(["git", "status", "--porcelain"], cwd=repo, capture_output=True, text=True).stdout
+    assert "params.yaml" in changed and "dvc.lock" in changed and "reports/" in changed
+    assert weights.read_bytes() != committed
+    out = subprocess.run([sys.executable, "-m", "caevpr.config", "--restore"], cwd=repo, capture_output=True, text=True)
+    assert out.returncode == 0, out.stderr
+    assert subprocess.run(["git", "status", "--porcelain"], cwd=repo, capture_output=True, text=True).stdout == ""
+    assert weights.read_bytes() == committed
+    assert not other.exists() and not (weights.parent / "notes.txt").exists()
+    assert f"removed data/models/{other.name}" in out.stdout
+    assert "up to date" in dvc(repo, "status")
+
+
+def test_strays_are_what_no_output_of_the_pipeline_holds(tmp_path):
+    """restore's cleaning: only paths that no output holds go, and no output is touched."""
+    outputs = {"data/split", "data/models/a", "reports/03_train_a.ipynb"}
+    for f in ["data/split/x.csv", "data/models/a/last.pt", "data/models/b/last.pt", "data/stray.txt"]:
+        (tmp_path / f).parent.mkdir(parents=True, exist_ok=True)
+        (tmp_path / f).write_text("x")
+    assert set(strays(tmp_path, outputs)) == {tmp_path / "data/models/b", tmp_path / "data/stray.txt"}
