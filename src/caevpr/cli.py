@@ -53,28 +53,34 @@ def _resolve(names: list[str], images: list[str], what: str) -> np.ndarray:
 
 
 def truth(path: str | Path, n_queries: int, n_database: int) -> list[np.ndarray]:
-    """VPR-Bench's ground truth (`ground_truth_*.npy`: one row `[query index, [database indices]]` per query,
-    indices in the order of the image lists, as `describe` lists a folder), as each query row's positives;
-    indices beyond the database (VPR-Bench pads windows at the ends) are dropped."""
-    rows = np.load(path, allow_pickle=True)
-    if rows.ndim != 2 or rows.shape[1] != 2:
-        raise ValueError(f"{path}: not VPR-Bench ground truth (rows of [query index, [database indices]]), "
-                         f"but an array of shape {rows.shape}")
+    """VPR-Bench's ground truth (`ground_truth_*.npy`, read by interchange.vpr_bench_rows; indices in the order
+    of the image lists, as `describe` lists a folder), as each query row's positives; indices beyond the
+    database (VPR-Bench pads windows at the ends) are dropped."""
+    from .interchange import vpr_bench_rows
+
+    rows = vpr_bench_rows(Path(path))
     out = [np.zeros(0, np.int64)] * n_queries
     for i, pos in rows:
-        if not 0 <= int(i) < n_queries:
-            raise ValueError(f"{path}: query index {int(i)}, but the query file holds {n_queries} descriptors; "
+        if not 0 <= i < n_queries:
+            raise ValueError(f"{path}: query index {i}, but the query file holds {n_queries} descriptors; "
                              f"describe the ground truth's query images, all of them")
-        pos = np.asarray(pos, dtype=np.int64).reshape(-1)
-        out[int(i)] = pos[(pos >= 0) & (pos < n_database)]
-    if missing := n_queries - len({int(i) for i in rows[:, 0]}):
+        out[i] = pos[(pos >= 0) & (pos < n_database)]
+    if missing := n_queries - len({i for i, _ in rows}):
         raise ValueError(f"{path}: no ground truth for {missing} of the {n_queries} queries in the query file")
     return out
 
 
+def _print_recall(what: str, nn, positives: list[np.ndarray], k: int) -> None:
+    """Recall@1/5/10/20 (those within the k neighbours found) on stderr, after `what`."""
+    from . import metrics
+
+    recall = metrics.recall_at_n(nn, positives, [n for n in (1, 5, 10, 20) if n <= k])
+    print(f"{what}: " + ", ".join(f"R@{n} {r:.4f}" for n, r in recall.items()), file=sys.stderr)
+
+
 def cmd_match(args) -> None:
     from . import describe as D
-    from . import metrics, retrieval
+    from . import retrieval
 
     db, q = D.load(args.database), D.load(args.queries)
     if db.dim != q.dim:
@@ -94,11 +100,7 @@ def cmd_match(args) -> None:
             for j, s in zip(nn.index[i], nn.similarity[i]):
                 print(f"{q.names[i]} {db.names[j]} {s:.6f}")
     if args.truth:
-        positives = truth(args.truth, len(q.names), len(db.names))
-        ns = [n for n in (1, 5, 10, 20) if n <= k]
-        recall = metrics.recall_at_n(nn, positives, ns)
-        print(f"{args.truth} ({len(q.names)} queries): " + ", ".join(f"R@{n} {r:.4f}" for n, r in recall.items()),
-              file=sys.stderr)
+        _print_recall(f"{args.truth} ({len(q.names)} queries)", nn, truth(args.truth, len(q.names), len(db.names)), k)
     if args.pair:
         from . import split
 
@@ -114,10 +116,7 @@ def cmd_match(args) -> None:
             raise ValueError(f"{args.queries}: none of the test queries of pair {args.pair} is in it")
         positives = [drow[p.positives[i]] for i in keep]
         found = retrieval.Neighbours(nn.index[qrow[keep]], nn.similarity[qrow[keep]])
-        ns = [n for n in (1, 5, 10, 20) if n <= k]
-        recall = metrics.recall_at_n(found, positives, ns)
-        print(f"pair {args.pair} ({len(keep)} of its {p.n_queries} test queries): "
-              + ", ".join(f"R@{n} {r:.4f}" for n, r in recall.items()), file=sys.stderr)
+        _print_recall(f"pair {args.pair} ({len(keep)} of its {p.n_queries} test queries)", found, positives, k)
 
 
 def cmd_info(args) -> None:

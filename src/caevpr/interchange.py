@@ -53,6 +53,23 @@ def database_and_query(root: Path, specs, default_folders: tuple[str, str], data
     return travs
 
 
+def vpr_bench_rows(path: Path) -> list[tuple[int, np.ndarray]]:
+    """The rows of a VPR-Bench ground-truth file (`[query_index, [reference indices]]`), as (query index,
+    reference indices); an error names the file."""
+    try:
+        rows = np.load(path, allow_pickle=True)  # an object array: the format VPR-Bench writes
+    except Exception as err:
+        raise DatasetError(f"{path}: cannot be read as a .npy file ({err})") from None
+    out = []
+    for row in rows:
+        try:
+            out.append((int(row[0]), np.atleast_1d(np.asarray(row[1], dtype=np.int64))))
+        except (TypeError, ValueError, IndexError):
+            raise DatasetError(f"{path}: not VPR-Bench ground truth: rows must be [query_index, [reference indices]], "
+                               f"found {row!r}") from None
+    return out
+
+
 def read_vpr_bench(root: Path, specs) -> tuple[list[Traversal], list[GroundTruth]]:
     """The reference and query traversals (frames = file order) and the matrix from ground_truth_new.npy."""
     travs = database_and_query(root, specs, VPR_BENCH_FOLDERS, "VPR-Bench")
@@ -60,16 +77,8 @@ def read_vpr_bench(root: Path, specs) -> tuple[list[Traversal], list[GroundTruth
     path = root / VPR_BENCH_GT
     if not path.is_file():
         raise DatasetError(f"{path}: VPR-Bench ground truth not found")
-    try:
-        rows = np.load(path, allow_pickle=True)  # an object array: the format VPR-Bench writes
-    except Exception as err:
-        raise DatasetError(f"{path}: cannot be read as a .npy file ({err})") from None
     matrix = np.zeros((len(q), len(db)), dtype=bool)
-    for row in rows:
-        try:
-            qi, refs = int(row[0]), np.atleast_1d(np.asarray(row[1], dtype=np.int64))
-        except (TypeError, ValueError, IndexError):
-            raise DatasetError(f"{path}: rows must be [query_index, [reference indices]], found {row!r}") from None
+    for qi, refs in vpr_bench_rows(path):
         if not 0 <= qi < len(q) or (refs.size and not (0 <= refs.min() and refs.max() < len(db))):
             raise DatasetError(
                 f"{path}: row {[qi, refs.tolist()]} indexes outside {len(q)} queries / {len(db)} references "
