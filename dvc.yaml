@@ -1,22 +1,28 @@
-# The caevpr pipeline. Every stage runs one notebook with papermill (python -m caevpr.notebook) and
+# The caevpr pipeline. Every stage runs one notebook with papermill (python -m caevpr.run.notebook) and
 # writes it, rendered, to reports/. Parameters: params.yaml. Reproduce everything: dvc repro
 stages:
   demo:
-    cmd: python -m caevpr.notebook notebooks/00_demo.ipynb
+    cmd: python -m caevpr.run.notebook notebooks/00_demo.ipynb
     deps:
       - notebooks/00_demo.ipynb
-      - src/caevpr/notebook.py
-      - src/caevpr/machine.py
-      - src/caevpr/params.py
-      - src/caevpr/demo.py
-      - src/caevpr/robotcar.py
-      - src/caevpr/images.py
-      - src/caevpr/io.py
-      - src/caevpr/plots.py
-      - src/caevpr/progress.py
+      - src/caevpr/run/atomic.py
+      - src/caevpr/run/machine.py
+      - src/caevpr/run/notebook.py
+      - src/caevpr/run/progress.py
+      - src/caevpr/run/provenance.py
+      - src/caevpr/datasets/images.py
+      - src/caevpr/datasets/robotcar.py
+      - src/caevpr/datasets/town.py
+      - src/caevpr/datasets/traversal.py
+      - src/caevpr/models/alexnet_weights.py
+      - src/caevpr/models/backbones.py
+      - src/caevpr/models/cae.py
+      - src/caevpr/stages/params.py
+      - src/caevpr/report/figures.py
+      - src/caevpr/report/output.py
     params:
       - demo
-      - data.root                 # rendered only when data.root is data/demo (else a note: demo.skip)
+      - data.root                 # rendered only when data.root is data/demo (else a note: town.skip)
     outs:
       - data/demo
       - reports/00_demo.ipynb:
@@ -27,24 +33,30 @@ stages:
           cache: false
 
   split:
-    cmd: python -m caevpr.notebook notebooks/01_split.ipynb
+    cmd: python -m caevpr.run.notebook notebooks/01_split.ipynb
     deps:
       - notebooks/01_split.ipynb
-      - src/caevpr/notebook.py
-      - src/caevpr/machine.py
-      - src/caevpr/params.py
-      - src/caevpr/split.py
-      - src/caevpr/data.py
-      - src/caevpr/datasets.py
-      - src/caevpr/robotcar.py
-      - src/caevpr/nordland.py
-      - src/caevpr/uacampus.py
-      - src/caevpr/gardens_point.py
-      - src/caevpr/interchange.py
-      - src/caevpr/images.py
-      - src/caevpr/io.py
-      - src/caevpr/plots.py
-      - src/caevpr/progress.py
+      - src/caevpr/run/atomic.py
+      - src/caevpr/run/machine.py
+      - src/caevpr/run/notebook.py
+      - src/caevpr/run/progress.py
+      - src/caevpr/run/provenance.py
+      - src/caevpr/datasets/gardens_point.py
+      - src/caevpr/datasets/images.py
+      - src/caevpr/datasets/nordland.py
+      - src/caevpr/datasets/registry.py
+      - src/caevpr/datasets/robotcar.py
+      - src/caevpr/datasets/split.py
+      - src/caevpr/datasets/traversal.py
+      - src/caevpr/datasets/uacampus.py
+      - src/caevpr/datasets/utm_folders.py
+      - src/caevpr/datasets/vpr_bench.py
+      - src/caevpr/models/alexnet_weights.py
+      - src/caevpr/models/backbones.py
+      - src/caevpr/models/cae.py
+      - src/caevpr/stages/params.py
+      - src/caevpr/report/figures.py
+      - src/caevpr/report/output.py
       - ${data.root}              # (data.test_datasets' roots are tracked through the data params only)
     params:
       - data
@@ -67,20 +79,32 @@ stages:
           cache: false
 
   features:
-    cmd: python -m caevpr.notebook notebooks/02_features.ipynb
+    cmd: python -m caevpr.run.notebook notebooks/02_features.ipynb
     deps:
       - notebooks/02_features.ipynb
-      - src/caevpr/notebook.py
-      - src/caevpr/machine.py
-      - src/caevpr/params.py
-      - src/caevpr/backbones.py
-      - src/caevpr/features.py
-      - src/caevpr/split.py
-      - src/caevpr/data.py
-      - src/caevpr/images.py
-      - src/caevpr/io.py
-      - src/caevpr/plots.py
-      - src/caevpr/progress.py
+      - src/caevpr/run/atomic.py
+      - src/caevpr/run/machine.py
+      - src/caevpr/run/notebook.py
+      - src/caevpr/run/progress.py
+      - src/caevpr/run/provenance.py
+      - src/caevpr/datasets/gardens_point.py
+      - src/caevpr/datasets/images.py
+      - src/caevpr/datasets/nordland.py
+      - src/caevpr/datasets/registry.py
+      - src/caevpr/datasets/robotcar.py
+      - src/caevpr/datasets/split.py
+      - src/caevpr/datasets/traversal.py
+      - src/caevpr/datasets/uacampus.py
+      - src/caevpr/datasets/utm_folders.py
+      - src/caevpr/datasets/vpr_bench.py
+      - src/caevpr/models/alexnet_weights.py
+      - src/caevpr/models/backbones.py
+      - src/caevpr/models/cae.py
+      - src/caevpr/store/extract.py
+      - src/caevpr/store/features.py
+      - src/caevpr/stages/features.py
+      - src/caevpr/stages/params.py
+      - src/caevpr/report/output.py
       - data/split
       - ${data.root}              # the image contents, not only the paths in data/split
     params:
@@ -104,29 +128,46 @@ stages:
       variant: ${train.variants}
       seed: ${train.seeds}
     cmd: &train_cmd >-
-      python -m caevpr.notebook notebooks/03_train.ipynb
+      python -m caevpr.run.notebook notebooks/03_train.ipynb
       --suffix _${item.backbone}_${item.d1}-${item.d2}-${item.d3}_${item.variant}_s${item.seed}
       -p backbone ${item.backbone} -p d1 ${item.d1} -p d2 ${item.d2} -p d3 ${item.d3} -p variant ${item.variant}
       -p seed ${item.seed}
     deps: &train_deps
       - notebooks/03_train.ipynb
-      - src/caevpr/notebook.py
-      - src/caevpr/machine.py
-      - src/caevpr/params.py
-      - src/caevpr/train.py
-      - src/caevpr/baselines.py     # a c1 CAE's whitening of its codes (baselines.code_whitening)
-      - src/caevpr/methods.py
-      - src/caevpr/cae.py
-      - src/caevpr/modelcard.py
-      - src/caevpr/landing.py
-      - src/caevpr/features.py
-      - src/caevpr/retrieval.py
-      - src/caevpr/metrics.py
-      - src/caevpr/split.py
-      - src/caevpr/data.py
-      - src/caevpr/io.py
-      - src/caevpr/plots.py
-      - src/caevpr/progress.py
+      - src/caevpr/run/atomic.py
+      - src/caevpr/run/machine.py
+      - src/caevpr/run/notebook.py
+      - src/caevpr/run/progress.py
+      - src/caevpr/run/provenance.py
+      - src/caevpr/datasets/gardens_point.py
+      - src/caevpr/datasets/images.py
+      - src/caevpr/datasets/nordland.py
+      - src/caevpr/datasets/registry.py
+      - src/caevpr/datasets/robotcar.py
+      - src/caevpr/datasets/split.py
+      - src/caevpr/datasets/traversal.py
+      - src/caevpr/datasets/uacampus.py
+      - src/caevpr/datasets/utm_folders.py
+      - src/caevpr/datasets/vpr_bench.py
+      - src/caevpr/retrieval/metrics.py
+      - src/caevpr/retrieval/search.py
+      - src/caevpr/models/alexnet_weights.py
+      - src/caevpr/models/backbones.py
+      - src/caevpr/models/cae.py
+      - src/caevpr/models/gram.py
+      - src/caevpr/models/netvlad.py
+      - src/caevpr/models/pca.py
+      - src/caevpr/models/pooling.py
+      - src/caevpr/store/checkpoints.py
+      - src/caevpr/store/features.py
+      - src/caevpr/store/mapsets.py
+      - src/caevpr/stages/baselines.py
+      - src/caevpr/stages/methods.py
+      - src/caevpr/stages/params.py
+      - src/caevpr/stages/train.py
+      - src/caevpr/report/figures.py
+      - src/caevpr/report/output.py
+      - src/caevpr/release/modelcard.py
       - data/split
       - data/features/${item.backbone}-${features.height}x${features.width}
     params: &train_params         # not the lists: adding a d3 or a seed must not retrain the others
@@ -170,7 +211,7 @@ stages:
     foreach: ${train.recipes}
     do:
       cmd: >-
-        python -m caevpr.notebook notebooks/03_train.ipynb
+        python -m caevpr.run.notebook notebooks/03_train.ipynb
         --suffix _${item.backbone}_${item.d1}-${item.d2}-${item.d3}_${item.variant}_${item.recipe}_s${item.seed}
         -p backbone ${item.backbone} -p d1 ${item.d1} -p d2 ${item.d2} -p d3 ${item.d3} -p variant ${item.variant}
         -p seed ${item.seed} -p recipe ${item.recipe}
@@ -196,20 +237,38 @@ stages:
             cache: false
 
   baselines:
-    cmd: python -m caevpr.notebook notebooks/04_baselines.ipynb
+    cmd: python -m caevpr.run.notebook notebooks/04_baselines.ipynb
     deps:
       - notebooks/04_baselines.ipynb
-      - src/caevpr/notebook.py
-      - src/caevpr/machine.py
-      - src/caevpr/progress.py
-      - src/caevpr/params.py
-      - src/caevpr/baselines.py
-      - src/caevpr/methods.py
-      - src/caevpr/features.py
-      - src/caevpr/retrieval.py
-      - src/caevpr/train.py
-      - src/caevpr/split.py
-      - src/caevpr/io.py
+      - src/caevpr/run/atomic.py
+      - src/caevpr/run/machine.py
+      - src/caevpr/run/notebook.py
+      - src/caevpr/run/progress.py
+      - src/caevpr/run/provenance.py
+      - src/caevpr/datasets/gardens_point.py
+      - src/caevpr/datasets/images.py
+      - src/caevpr/datasets/nordland.py
+      - src/caevpr/datasets/registry.py
+      - src/caevpr/datasets/robotcar.py
+      - src/caevpr/datasets/split.py
+      - src/caevpr/datasets/traversal.py
+      - src/caevpr/datasets/uacampus.py
+      - src/caevpr/datasets/utm_folders.py
+      - src/caevpr/datasets/vpr_bench.py
+      - src/caevpr/retrieval/search.py
+      - src/caevpr/models/alexnet_weights.py
+      - src/caevpr/models/backbones.py
+      - src/caevpr/models/cae.py
+      - src/caevpr/models/gram.py
+      - src/caevpr/models/netvlad.py
+      - src/caevpr/models/pca.py
+      - src/caevpr/models/pooling.py
+      - src/caevpr/store/checkpoints.py
+      - src/caevpr/store/features.py
+      - src/caevpr/store/mapsets.py
+      - src/caevpr/stages/baselines.py
+      - src/caevpr/stages/methods.py
+      - src/caevpr/stages/params.py
       - data/split
       - data/features
     params:                       # the PCA dimensions: evaluate.pca_dims and, with equal_dim, every CAE's
@@ -235,26 +294,34 @@ stages:
     foreach: ${split.pairs}       # one stage per pair: evaluate@0, evaluate@1, ... (in split.pairs order)
     do:
       cmd: >-
-        python -m caevpr.notebook notebooks/05_evaluate.ipynb --suffix _${item.database}__${item.query}
+        python -m caevpr.run.notebook notebooks/05_evaluate.ipynb --suffix _${item.database}__${item.query}
         -p database ${item.database} -p query ${item.query}
       deps:
         - notebooks/05_evaluate.ipynb
-        - src/caevpr/notebook.py
-        - src/caevpr/machine.py
-        - src/caevpr/progress.py
-        - src/caevpr/params.py
-        - src/caevpr/evaluate.py
-        - src/caevpr/methods.py
-        - src/caevpr/stats.py
-        - src/caevpr/progress.py
-        - src/caevpr/baselines.py
-        - src/caevpr/retrieval.py
-        - src/caevpr/metrics.py
-        - src/caevpr/cae.py
-        - src/caevpr/train.py
-        - src/caevpr/features.py
-        - src/caevpr/split.py
-        - src/caevpr/io.py
+        - src/caevpr/run/atomic.py
+        - src/caevpr/run/machine.py
+        - src/caevpr/run/notebook.py
+        - src/caevpr/run/progress.py
+        - src/caevpr/run/provenance.py
+        - src/caevpr/datasets/gardens_point.py
+        - src/caevpr/datasets/images.py
+        - src/caevpr/datasets/nordland.py
+        - src/caevpr/datasets/registry.py
+        - src/caevpr/datasets/robotcar.py
+        - src/caevpr/datasets/split.py
+        - src/caevpr/datasets/traversal.py
+        - src/caevpr/datasets/uacampus.py
+        - src/caevpr/datasets/utm_folders.py
+        - src/caevpr/datasets/vpr_bench.py
+        - src/caevpr/retrieval
+        - src/caevpr/models
+        - src/caevpr/store/checkpoints.py
+        - src/caevpr/store/features.py
+        - src/caevpr/store/mapsets.py
+        - src/caevpr/stages/descriptors.py
+        - src/caevpr/stages/evaluate.py
+        - src/caevpr/stages/methods.py
+        - src/caevpr/stages/params.py
         - data/split
         - data/features
         - data/baselines
@@ -292,24 +359,31 @@ stages:
             cache: false
 
   report:
-    cmd: python -m caevpr.notebook notebooks/06_report.ipynb
+    cmd: python -m caevpr.run.notebook notebooks/06_report.ipynb
     deps:
       - notebooks/06_report.ipynb
-      - src/caevpr/notebook.py
-      - src/caevpr/machine.py
-      - src/caevpr/summary.py
-      - src/caevpr/progress.py
-      - src/caevpr/params.py
-      - src/caevpr/report.py
-      - src/caevpr/paper_table3.csv
-      - src/caevpr/methods.py
-      - src/caevpr/landing.py
-      - src/caevpr/stats.py
-      - src/caevpr/claims.py
-      - src/caevpr/differences.py
-      - src/caevpr/plots.py
-      - src/caevpr/images.py
-      - src/caevpr/split.py
+      - src/caevpr/run/atomic.py
+      - src/caevpr/run/machine.py
+      - src/caevpr/run/notebook.py
+      - src/caevpr/run/progress.py
+      - src/caevpr/run/provenance.py
+      - src/caevpr/datasets/gardens_point.py
+      - src/caevpr/datasets/images.py
+      - src/caevpr/datasets/nordland.py
+      - src/caevpr/datasets/registry.py
+      - src/caevpr/datasets/robotcar.py
+      - src/caevpr/datasets/split.py
+      - src/caevpr/datasets/traversal.py
+      - src/caevpr/datasets/uacampus.py
+      - src/caevpr/datasets/utm_folders.py
+      - src/caevpr/datasets/vpr_bench.py
+      - src/caevpr/retrieval/stats.py
+      - src/caevpr/models/alexnet_weights.py
+      - src/caevpr/models/backbones.py
+      - src/caevpr/models/cae.py
+      - src/caevpr/stages/methods.py
+      - src/caevpr/stages/params.py
+      - src/caevpr/report
       - data/split
       - reports/eval
       - reports/plots

@@ -3,7 +3,7 @@ decoder) on RobotCar-sized images, against PIL's header-only `verify()` (the che
 JPEG cut short through) as the baseline in the same run, and the time for a paper-sized dataset.
 
 Images: scikit-image's photos resized to RobotCar's 1280x960, written as the SDK's Bayer GBRG PNGs and as
-the authors' RGB JPEGs (quality 95), 64 of each. Threads: `datasets.open_dataset` checks on every core.
+the authors' RGB JPEGs (quality 95), 64 of each. Threads: `registry.open_dataset` checks on every core.
 
     python bench/check.py                # 64 images per format, 200,000 images for the paper's estimate
 """
@@ -25,7 +25,7 @@ import pandas as pd
 from PIL import Image
 from skimage import data as photos
 
-from caevpr.images import check_readable, mosaic_gbrg
+from caevpr.datasets.images import check_readable, mosaic_gbrg
 
 
 def cpu_model() -> str:

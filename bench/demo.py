@@ -2,7 +2,8 @@
 
 Both renderers draw the same frames (every `--step`-th frame of each default traversal, one core, no PNG
 encoding) in alternating rounds, so that a busy machine slows both alike; the frames must be byte-identical
-(a speed-up that changes the town is not one). The baseline's src/caevpr/demo.py is read with `git show`.
+(a speed-up that changes the town is not one). The baseline's renderer is read with `git show`: its
+src/caevpr/datasets/town.py, or src/caevpr/demo.py at a commit before the subpackages.
 Usage: python bench/demo.py [--baseline 34786fe] [--step 20] [--rounds 3]
 """
 from __future__ import annotations
@@ -19,19 +20,33 @@ from pathlib import Path
 import pandas as pd
 import yaml
 
-from caevpr import demo
+from caevpr.datasets import town
 from limits import machine
 
 ROOT = Path(__file__).resolve().parents[1]
 
 
+# where the flat package's modules that the old demo.py imported live now
+FLAT_IMPORTS = {"from .progress import": "from ..run.progress import", "from .images import": "from .images import",
+                "from .io import": "from ..run.atomic import", "from .robotcar import": "from .robotcar import"}
+
+
 def baseline_module(rev: str):
-    """src/caevpr/demo.py at `rev`, imported as a module of the caevpr package (its relative imports resolve)."""
-    source = subprocess.run(["git", "show", f"{rev}:src/caevpr/demo.py"], cwd=ROOT, check=True, capture_output=True,
-                            text=True).stdout
-    path = Path(tempfile.mkdtemp()) / "demo_baseline.py"
+    """The town renderer at `rev`, imported as a module of caevpr.datasets (its relative imports resolve; a
+    demo.py from before the subpackages has them pointed at where those modules live now)."""
+    def show(path):
+        return subprocess.run(["git", "show", f"{rev}:{path}"], cwd=ROOT, capture_output=True, text=True)
+
+    found = show("src/caevpr/datasets/town.py")
+    if found.returncode == 0:
+        source = found.stdout
+    else:
+        source = show("src/caevpr/demo.py").stdout
+        for old, new in FLAT_IMPORTS.items():
+            source = source.replace(old, new)
+    path = Path(tempfile.mkdtemp()) / "town_baseline.py"
     path.write_text(source)
-    spec = importlib.util.spec_from_file_location("caevpr.demo_baseline", path)
+    spec = importlib.util.spec_from_file_location("caevpr.datasets.town_baseline", path)
     module = importlib.util.module_from_spec(spec)
     sys.modules[spec.name] = module
     spec.loader.exec_module(module)
@@ -62,7 +77,7 @@ def main() -> int:
     ap.add_argument("--rounds", type=int, default=3)
     args = ap.parse_args()
     p = yaml.safe_load((ROOT / "params.yaml").read_text())["demo"]
-    modules = {f"baseline ({args.baseline})": baseline_module(args.baseline), "this checkout": demo}
+    modules = {f"baseline ({args.baseline})": baseline_module(args.baseline), "this checkout": town}
     totals, digests = {k: 0.0 for k in modules}, {}
     for _ in range(args.rounds):
         for label, module in modules.items():

@@ -41,7 +41,8 @@ def measure(name: str, n: int, batch: int, height: int, width: int, layers: bool
     two paths taking turns, so that a slow spell of a shared machine does not favour either."""
     import torch
 
-    from caevpr import backbones, features
+    from caevpr.models import backbones
+    from caevpr.store import extract
 
     weights = backbones.IMAGENET if name.startswith("efficientnet") else backbones.RANDOM
     bb = backbones.load_backbone(name, weights)
@@ -51,15 +52,15 @@ def measure(name: str, n: int, batch: int, height: int, width: int, layers: bool
     warm_up: dict[str, float] = {}
     for _ in range(repeat):
         for label, prec, compile in PATHS:
-            prec = features.precision(True, cpu) if prec == "fast" else prec
+            prec = extract.precision(True, cpu) if prec == "fast" else prec
             bb.trunk.to(memory_format=torch.channels_last if prec == "bf16-autocast" else torch.contiguous_format)
             if label not in warm_up:  # once per path; for the compiled one this is its compilation
                 started = time.perf_counter()
-                features.compute_maps(bb, x[:batch], cpu, prec, compile)
+                extract.compute_maps(bb, x[:batch], cpu, prec, compile)
                 warm_up[label] = time.perf_counter() - started
             started = time.perf_counter()
             for i in range(0, n, batch):
-                features.compute_maps(bb, x[i:i + batch], cpu, prec, compile)
+                extract.compute_maps(bb, x[i:i + batch], cpu, prec, compile)
             row[f"{label} img/s"] = max(row.get(f"{label} img/s", 0.0), n / (time.perf_counter() - started))
             row[f"{label} precision"] = prec
     for label, _, _ in PATHS:
@@ -68,7 +69,7 @@ def measure(name: str, n: int, batch: int, height: int, width: int, layers: bool
     row.pop("fp32 ratio")
     from limits import flops
 
-    row["GFLOP/img"] = flops(lambda: features.compute_maps(bb, x[:1], cpu, "fp32")) / 1e9
+    row["GFLOP/img"] = flops(lambda: extract.compute_maps(bb, x[:1], cpu, "fp32")) / 1e9
     row["peak RSS GB"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 2**20
     if layers:
         row["layers"] = layer_times(bb, x[:batch], cpu)
@@ -80,7 +81,7 @@ def layer_times(bb, x, cpu) -> list[dict]:
     (fp32, then the fast path); what is left of the call is the input and output handling around the trunk."""
     import torch
 
-    from caevpr import features
+    from caevpr.store import extract
 
     spent: dict[tuple[str, str], float] = {}
     started: dict[int, float] = {}
@@ -94,12 +95,12 @@ def layer_times(bb, x, cpu) -> list[dict]:
         spent[key] = spent.get(key, 0.0) + time.perf_counter() - started[id(module)]
 
     hooks = [h for step in bb.trunk._steps for h in (step.register_forward_pre_hook(before), step.register_forward_hook(after))]
-    for label, prec in (("fp32", "fp32"), ("fast", features.precision(True, cpu))):
+    for label, prec in (("fp32", "fp32"), ("fast", extract.precision(True, cpu))):
         bb.trunk.to(memory_format=torch.channels_last if prec == "bf16-autocast" else torch.contiguous_format)
-        features.compute_maps(bb, x, cpu, prec)  # warm-up
+        extract.compute_maps(bb, x, cpu, prec)  # warm-up
         path["label"] = label
         t0 = time.perf_counter()
-        features.compute_maps(bb, x, cpu, prec)
+        extract.compute_maps(bb, x, cpu, prec)
         total = time.perf_counter() - t0
         spent[("input/output around the trunk", label)] = total - sum(v for (k, lab), v in spent.items() if lab == label)
         path["label"] = ""

@@ -11,8 +11,8 @@ from pathlib import Path
 import pandas as pd
 import torch
 
-from caevpr.backbones import load_backbone
-from caevpr.cae import CAE, CAEConfig
+from caevpr.models.backbones import load_backbone
+from caevpr.models.cae import CAE, CAEConfig
 
 sys.path.insert(0, str(Path(__file__).parent))
 from train import train_step  # noqa: E402 (bench/train.py: the same step as the CPU benchmark)

@@ -19,13 +19,13 @@ from typing import Callable
 
 import torch
 
-from caevpr import machine as caevpr_machine
-from caevpr.features import bf16_supported  # the test the fast paths make
+from caevpr.run import machine as caevpr_machine
+from caevpr.run.machine import bf16_supported  # the test the fast paths make
 
 
 def machine() -> str:
     """CPU model, the bf16 hardware torch finds (AMX / AVX512-BF16 / neither, the probes the fast paths use),
-    its vector ISA, the threads torch uses and torch's version (caevpr.machine, as stage provenance has it)."""
+    its vector ISA, the threads torch uses and torch's version (caevpr.run.machine, as stage provenance has it)."""
     return f"{caevpr_machine.label(caevpr_machine.describe())}, torch {torch.__version__}"
 
 

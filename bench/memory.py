@@ -1,7 +1,7 @@
 """Peak memory (RSS) of the feature, training and evaluation stages as the data grows.
 
 Each case runs in its own process (so its peak RSS is its own) on synthetic data of the real sizes:
-stores of 1k, 4k and 16k EfficientNet-Lite0 maps (112x30x40 float16), filled by the real `features.extract`
+stores of 1k, 4k and 16k EfficientNet-Lite0 maps (112x30x40 float16), filled by the real `extract.extract`
 (with a cheap stand-in trunk of that output shape: memory does not depend on the weights), one training
 epoch of a small CAE streamed from them, and the evaluation's nearest-neighbour search and distance
 histograms with the store as database and 1000 queries; then the raw VGG16 map (614,400-d float16,
@@ -30,7 +30,7 @@ LITE0, VGG16 = (112, 30, 40), (512, 30, 40)
 def _fake_backbone():
     import torch
 
-    from caevpr.backbones import PREPROCESS, Backbone, Trunk
+    from caevpr.models.backbones import PREPROCESS, Backbone, Trunk
 
     class Pool(torch.nn.Module):  # stride-16 pooling and a 1x1 convolution: the 112x30x40 shape of lite0 at 480x640
         def __init__(self):
@@ -48,22 +48,23 @@ def _store_with(path: Path, n: int, shape, seed: int | None):
     file of zeros (nothing written: the paper-scale PCA case, whose memory does not depend on the values)."""
     import numpy as np
 
-    from caevpr import features as F
+    from caevpr.store import features
+    from caevpr.store import extract
 
     path.mkdir(parents=True, exist_ok=True)
-    F._create_npy(path / F.MAPS, (n, *shape))
+    features.create_npy(path / features.MAPS, (n, *shape))
     if seed is not None:
-        offset, rng = F._data_offset(path / F.MAPS), np.random.default_rng(seed)
-        with (path / F.MAPS).open("r+b") as fh:
+        offset, rng = features.data_offset(path / features.MAPS), np.random.default_rng(seed)
+        with (path / features.MAPS).open("r+b") as fh:
             for a in range(0, n, 256):
-                block = rng.standard_normal((min(256, n - a), *shape), dtype=np.float32).astype(F.DTYPE)
+                block = rng.standard_normal((min(256, n - a), *shape), dtype=np.float32).astype(features.DTYPE)
                 fh.seek(offset + a * block[0].nbytes)
                 fh.write(block.tobytes())
-    index = {"version": F.FORMAT_VERSION, "backbone": "bench", "weights": "random", "preprocess": "none", "height": 0,
+    index = {"version": features.FORMAT_VERSION, "backbone": "bench", "weights": "random", "preprocess": "none", "height": 0,
              "width": 0, "precision": "fp32", "dtype": "float16", "shape": [n, *shape], "image_format": "rgb",
              "images": [f"{path.name}/{i}" for i in range(n)]}
-    (path / F.INDEX).write_text(json.dumps(index))
-    return F.open_store(path)
+    (path / features.INDEX).write_text(json.dumps(index))
+    return features.open_store(path)
 
 
 def case(kind: str, n: int, root: Path) -> dict:
@@ -71,9 +72,10 @@ def case(kind: str, n: int, root: Path) -> dict:
     import numpy as np
     import torch
 
-    from caevpr import features as F
-    from caevpr import retrieval
-    from caevpr import train as T
+    from caevpr.store import features
+    from caevpr.store import extract
+    from caevpr.retrieval import search
+    from caevpr.store import mapsets as T
 
     started = time.perf_counter()
     store_path = root / f"lite0-{n}"
@@ -84,11 +86,11 @@ def case(kind: str, n: int, root: Path) -> dict:
         if not image.exists():
             cv2.imwrite(str(image), np.random.default_rng(0).integers(0, 255, (480, 640, 3), dtype=np.uint8))
         shutil.rmtree(store_path, ignore_errors=True)
-        F.extract(_fake_backbone(), [str(image)] * n, store_path, batch_size=16, workers=2, fast=False, desc=f"features {n}")
+        extract.extract(_fake_backbone(), [str(image)] * n, store_path, batch_size=16, workers=2, fast=False, desc=f"features {n}")
     elif kind == "train":
-        from caevpr.cae import CAE, CAEConfig
+        from caevpr.models.cae import CAE, CAEConfig
 
-        store = F.open_store(store_path)
+        store = features.open_store(store_path)
         maps = T.MapSet.of([(store, np.arange(n))])
         model = CAE(CAEConfig(LITE0, 8, 8, 8))
         opt = torch.optim.Adam(model.parameters())
@@ -104,29 +106,30 @@ def case(kind: str, n: int, root: Path) -> dict:
         _store_with(root / "vgg16-queries", 1000, VGG16, 3)
     elif kind in ("evaluate", "evaluate-vgg16"):
         if kind == "evaluate":
-            db, q = F.open_store(store_path), F.open_store(root / "lite0-queries")
+            db, q = features.open_store(store_path), features.open_store(root / "lite0-queries")
         else:
-            db, q = F.open_store(root / "vgg16-db"), F.open_store(root / "vgg16-queries")
-        dbd, qd = retrieval.RawMaps(db, np.arange(len(db))), retrieval.RawMaps(q, np.arange(len(q)))
-        retrieval.top_k(qd, dbd, 20, chunk=1024)
-        retrieval.distance_histograms(qd, dbd, [np.array([i % len(db)]) for i in range(len(q))], chunk=1024)
+            db, q = features.open_store(root / "vgg16-db"), features.open_store(root / "vgg16-queries")
+        dbd, qd = search.RawMaps(db, np.arange(len(db))), search.RawMaps(q, np.arange(len(q)))
+        search.top_k(qd, dbd, 20, chunk=1024)
+        search.distance_histograms(qd, dbd, [np.array([i % len(db)]) for i in range(len(q))], chunk=1024)
     elif kind == "pca":  # the whole fit, as the baselines stage runs it
-        from caevpr import baselines as BL
+        from caevpr.models import pca as BL
 
         store = _store_with(root / "vgg16-pca", n, VGG16, 4)
         started = time.perf_counter()
         BL.fit_pca(T.MapSet.of([(store, np.arange(n))]), 4096, out=root / "pca-4096.npz")
     elif kind == "pca-paper":  # each step of fit_pca at full size; the two passes over columns cut to 3 blocks
-        from caevpr import baselines as BL
+        from caevpr.models import gram as G
+        from caevpr.models import pca as BL
 
         maps = T.MapSet.of([(_store_with(root / "vgg16-paper", n, VGG16, None), np.arange(n))])  # sparse: zeros
-        columns, k = (lambda a, b: BL._map_columns(maps, a, b)), min(4096, BL.pca_rank(n))
-        blocks = BL._blocks(n, int(np.prod(VGG16)), 2**29)
-        gram = BL._gram(columns, n, blocks[:3], torch.float32)  # the float32 Gram matrix of N > 8192 maps
+        columns, k = (lambda a, b: G.map_columns(maps, a, b)), min(4096, BL.pca_rank(n))
+        blocks = G.column_blocks(n, int(np.prod(VGG16)), 2**29)
+        gram = G.gram_matrix(columns, n, blocks[:3], torch.float32)  # the float32 Gram matrix of N > 8192 maps
         gram.normal_(generator=torch.Generator().manual_seed(0))  # in place: zeros have no spectrum; the solver's
         # results mean nothing here (the matrix is not symmetric), only its memory and time are measured
-        norms = BL._normalise(gram).abs() + 1.0
-        BL._centre(gram)
+        norms = G.normalise_gram(gram).abs() + 1.0
+        G.centre_gram(gram)
         w, u = BL._top_eigen(gram, k, exact_up_to=8192)  # the randomized solver, as fit_pca runs it here
         del gram
         coefficients = (u / w.abs().clamp(min=1e-6).sqrt()).float()

@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # Time a whole pipeline run: `dvc repro` from a fresh clone (after set-up, so the environment is not timed),
 # then a second, no-op `dvc repro`, then each stage from its rendered notebook (papermill's duration).
-# --config applies a configuration of the cloned commit first (python -m caevpr.config); --rev clones that
+# --config applies a configuration of the cloned commit first (caevpr config); --rev clones that
 # commit instead of HEAD, so two commits can be timed back to back on one machine (issue 18:
 # `--config configs/nordland.yaml --rev OLD`, then the same with --rev NEW).
 # The clone is DIR/repo with DIR/shared linked to this checkout's ../shared, which configurations read.
@@ -31,11 +31,11 @@ if [[ -d $src/.venv ]]; then ln -s "$src/.venv" .venv; else bash environment/set
 export PYTHONPATH=$dir/repo/src                 # this clone's code, whichever checkout the venv was made in
 export TORCHINDUCTOR_CACHE_DIR=$dir/inductor     # compile from cold, as a first run does (a warm cache from an
                                                 # earlier run hid ~40 s of compilation in the features stage)
-[[ -z $config ]] || python -m caevpr.config "$config"
+[[ -z $config ]] || caevpr config "$config"
 log=$dir/repro.log
 t0=$(date +%s.%N); dvc repro >"$log" 2>&1 || { tail -20 "$log"; exit 1; }; t1=$(date +%s.%N)
 dvc repro >/dev/null 2>&1; t2=$(date +%s.%N)
-# the machine is named by this checkout's bench/ and src/: an older --rev may lack caevpr.machine
+# the machine is named by this checkout's bench/ and src/: an older --rev may lack caevpr.run.machine
 echo "# ${config:-the default pipeline} at $(git rev-parse --short HEAD) on $(PYTHONPATH="$src/bench:$src/src" python -c 'from limits import machine; print(machine())')"
 echo "| run | seconds | minutes |"
 echo "|---|---|---|"

@@ -8,7 +8,7 @@ pairs, and the differences printed, per pair and over all pairs together, after 
 differ (relative L2 and cosine distance per image). The exit status is 1 when a difference of a pair passes
 the tolerance. The maps come from the backbone in params.yaml (by default EfficientNet-Lite0 with its real
 ImageNet weights from PyPI). The split, PCAs and CAEs are the pipeline's: they are made first with `dvc
-repro train baselines` where missing. After `python -m caevpr.config configs/nordland.yaml && dvc repro` it
+repro train baselines` where missing. After `caevpr config configs/nordland.yaml && dvc repro` it
 checks the real Nordland test pair instead.
 Usage: python bench/precision.py [--params params.yaml] [--dir /tmp/caevpr-precision] [--tolerance 0.01]
 """
@@ -25,7 +25,13 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from caevpr import evaluate, features, methods, params, split
+from caevpr.stages import descriptors
+from caevpr.stages import evaluate
+from caevpr.stages import features as feature_stage
+from caevpr.store import features
+from caevpr.stages import methods
+from caevpr.stages import params
+from caevpr.datasets import split
 
 
 def side_by_side(wide: pd.DataFrame, r1: str = "R@1", ap: str = "AP") -> pd.DataFrame:
@@ -85,11 +91,11 @@ def main() -> int:
     for label, fast in (("fp32", False), ("fast", True)):
         fp = P.features.model_copy(update={"fast": fast})
         started = time.perf_counter()
-        table = features.build(fp, s, root / label)
+        table = feature_stage.build(fp, s, root / label)
         built.append(f"{label}: {table['images'].sum()} images, {', '.join(sorted(set(table['precision'])))}, "
                      f"{time.perf_counter() - started:.0f} s")
         Pl = P.model_copy(update={"features": fp})
-        ctx, scored = evaluate.load_context(Pl, available, root / label, "data/baselines", "data/models", names)
+        ctx, scored = descriptors.load_context(Pl, available, root / label, "data/baselines", "data/models", names)
         for pair in s.pairs:
             for m in scored:
                 r = evaluate.evaluate_method(m, ctx, pair, [1], 1, P.evaluate.histogram_bins)

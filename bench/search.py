@@ -1,6 +1,6 @@
 """Nearest-neighbour search speed: 7,500 database x 1,000 query descriptors at 4096-d, top 20.
 
-`retrieval.top_k` (chunked torch matrix products with a running top-k, what the evaluation uses) against
+`search.top_k` (chunked torch matrix products with a running top-k, what the evaluation uses) against
 the naive baseline in the same process: the full query x database similarity matrix in NumPy, then a sort
 of each row. Both give the same neighbours (checked). Usage: python bench/search.py [--db 7500] [--q 1000] [--dim 4096]
 """
@@ -14,7 +14,7 @@ import numpy as np
 import pandas as pd
 import torch
 
-from caevpr import retrieval
+from caevpr.retrieval import search
 
 
 def main() -> int:
@@ -26,18 +26,18 @@ def main() -> int:
     ap.add_argument("--repeat", type=int, default=3)
     args = ap.parse_args()
     rng = np.random.default_rng(0)
-    db = retrieval.InMemory(rng.standard_normal((args.db, args.dim), dtype=np.float32))
-    q = retrieval.InMemory(rng.standard_normal((args.q, args.dim), dtype=np.float32))
+    db = search.InMemory(rng.standard_normal((args.db, args.dim), dtype=np.float32))
+    q = search.InMemory(rng.standard_normal((args.q, args.dim), dtype=np.float32))
 
     def naive():
         sim = q.values @ db.values.T
         return np.argsort(-sim, axis=1, kind="stable")[:, :args.k]
 
     def chunked():
-        return retrieval.top_k(q, db, args.k).index
+        return search.top_k(q, db, args.k).index
 
     rows = []
-    for label, fn in (("naive: full matrix + argsort (NumPy)", naive), ("retrieval.top_k (chunked, torch)", chunked)):
+    for label, fn in (("naive: full matrix + argsort (NumPy)", naive), ("search.top_k (chunked, torch)", chunked)):
         fn()  # warm-up
         seconds = min(_timed(fn) for _ in range(args.repeat))
         rows.append({"method": label, "seconds": seconds})

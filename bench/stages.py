@@ -9,7 +9,7 @@ from pathlib import Path
 
 import pandas as pd
 
-from caevpr.notebook import duration
+from caevpr.run.provenance import duration
 
 STAGES = {"00": "demo", "01": "split", "02": "features", "03": "training", "04": "PCA baselines",
           "05": "evaluation", "06": "report"}

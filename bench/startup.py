@@ -1,8 +1,9 @@
 """Stage notebook start-up: seconds to import what each stage notebook's first cell imports, this checkout's
 src/ against a baseline commit's, in fresh interpreters.
 
-Each stage's `from caevpr import ...` line is taken from its notebook here and run with `python -c` on the
-baseline's src/ (`git archive`, in a temporary folder) and on this checkout's, alternating round by round so
+Each stage's caevpr import lines are taken from its notebook at each side's commit (the module paths changed
+with the subpackages) and run with `python -c` on the baseline's src/ (`git archive`, in a temporary folder)
+and on this checkout's, alternating round by round so
 that a busy machine slows both alike; the median of the rounds is shown. The kernel start itself (papermill,
 ipykernel) is the same for both and not timed.
 Usage: python bench/startup.py [--baseline 82b3df5] [--rounds 5]
@@ -30,9 +31,13 @@ ROOT = Path(__file__).resolve().parents[1]
 STAGES = ("01_split", "02_features", "03_train", "04_baselines", "05_evaluate", "06_report")
 
 
-def first_imports(stage: str) -> str:
-    """The caevpr import lines of the stage notebook's set-up cell (the cell that calls notebook.setup())."""
-    cells = json.loads((ROOT / "notebooks" / f"{stage}.ipynb").read_text())["cells"]
+def first_imports(stage: str, rev: str | None = None) -> str:
+    """The caevpr import lines of the stage notebook's set-up cell (the cell that calls notebook.setup()), as this
+    checkout has it or, with `rev`, as that commit had it."""
+    path = f"notebooks/{stage}.ipynb"
+    text = (ROOT / path).read_text() if rev is None else subprocess.run(
+        ["git", "show", f"{rev}:{path}"], cwd=ROOT, check=True, capture_output=True, text=True).stdout
+    cells = json.loads(text)["cells"]
     setup = next("".join(c["source"]) for c in cells if c["cell_type"] == "code" and "notebook.setup()" in "".join(c["source"]))
     return "\n".join(line for line in setup.splitlines() if re.match(r"(from|import) ", line))
 
@@ -60,13 +65,14 @@ def main() -> int:
     ap.add_argument("--rounds", type=int, default=5)
     args = ap.parse_args()
     sources = {f"baseline ({args.baseline})": src_of(args.baseline), "this checkout": ROOT / "src"}
+    revs = dict(zip(sources, (args.baseline, None)))
     times = {(stage, label): [] for stage in STAGES for label in sources}
     empty = {label: [] for label in sources}  # the interpreter alone, for reference
     for _ in range(args.rounds):
         for label, src in sources.items():
             empty[label].append(seconds(src, "pass"))
             for stage in STAGES:
-                times[stage, label].append(seconds(src, first_imports(stage)))
+                times[stage, label].append(seconds(src, first_imports(stage, revs[label])))
     base, here = sources
     rows = [{"stage notebook": stage, f"{base} s": statistics.median(times[stage, base]),
              "this checkout s": statistics.median(times[stage, here]),

@@ -18,8 +18,8 @@ import pandas as pd
 import torch
 import torch.nn.functional as F
 
-from caevpr.cae import CAE, CAEConfig
-from caevpr.features import bf16_supported
+from caevpr.models.cae import CAE, CAEConfig
+from caevpr.run.machine import bf16_supported
 from limits import flops, limits, machine, share
 
 

@@ -1,5 +1,5 @@
 # Real Nordland (../shared/data/nordland_trimmed: summer and winter, 3576 frames each, 64x32 grayscale).
-# Use it:  python -m caevpr.config configs/nordland.yaml && dvc repro
+# Use it:  caevpr config configs/nordland.yaml && dvc repro
 # The CAE is trained on the first half of the line (both seasons), validated on the next tenth, and tested
 # with the winter frames of the last 40% (1420 queries, 10 frames of the region left out as a gap) two ways:
 # against the summer frames of the same stretch (1420, the paper's protocol: 1415 against 1415) and against

@@ -1,6 +1,6 @@
 # The paper's full configuration (CAE-VPR, Table 1 and Table 3): train on the RobotCar training region of
 # five runs, evaluate the four RobotCar pairs, Nordland and UACampus; AlexNet and VGG16; d3 = 8 ... 512; 50 epochs.
-# Use it:  python -m caevpr.config configs/paper.yaml && dvc repro
+# Use it:  caevpr config configs/paper.yaml && dvc repro
 # That first checks every dataset folder and weights file below and lists all that are missing (with the
 # path looked at) before anything runs; params.yaml is replaced only when nothing is missing.
 # Put (or symlink) the datasets under datasets/ (ignored by git), or edit the roots. Sizes: ~24k training maps

@@ -3,7 +3,7 @@
 # training region (both seasons, 64x32 frames resized to the paper's 480x640), then tested without retraining
 # on the Nordland test pair and on Gardens Point Walking (day/night and left/right, the stand-in for the
 # paper's UACampus campus), as the paper trains on RobotCar and tests on Nordland and UACampus.
-# Use it:  python -m caevpr.config configs/real.yaml && dvc repro
+# Use it:  caevpr config configs/real.yaml && dvc repro
 # CAEs: OursA 128-128-128 c1 (4096-d) from 3 seeds; 128-128-32 c1 (1024-d), the c2 variant and Figure 5's ends
 # (256-d, 16384-d) from one seed each; the authors' recipe (batch 128, 50 epochs, colour jitter) from one. Every
 # baseline on the same maps; Gardens Point also as 64x32 grey thumbnails, Nordland also without its tunnel frames,

@@ -14,8 +14,8 @@ import pytest
 import torch
 import yaml
 
-from caevpr.images import mosaic_gbrg
-from caevpr.robotcar import IMAGE_DIR, INS_FILE, write_ins
+from caevpr.datasets.images import mosaic_gbrg
+from caevpr.datasets.robotcar import IMAGE_DIR, INS_FILE, write_ins
 
 ROOT = Path(__file__).resolve().parents[1]
 SHARED_DATA = ROOT.parent / "shared" / "data"
@@ -76,8 +76,8 @@ def write_sdk_run(root: Path, name: str, n: int = 5, seed: int = 0, gps_margin_u
 def tiny_model(root: Path) -> Path:
     """A complete model folder `root/efficientnet_lite0_4-4-4_c1_s43` (card and last.pt): a random
     EfficientNet-Lite0 at 256x192 and a tiny random CAE, for the command-line tools."""
-    from caevpr import modelcard
-    from caevpr.cae import CAE, CAEConfig
+    from caevpr.release import modelcard
+    from caevpr.models.cae import CAE, CAEConfig
 
     shape = (112, 16, 12)  # EfficientNet-Lite0's map at 256x192
     folder = root / "efficientnet_lite0_4-4-4_c1_s43"

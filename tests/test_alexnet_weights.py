@@ -12,7 +12,7 @@ import scipy.io
 import torch
 from scipy.signal import convolve2d
 
-from caevpr import backbones as B
+from caevpr.models import backbones as B
 from conftest import shared_weights
 
 RELEASE = "alexnet_imagenet_uoguelph"

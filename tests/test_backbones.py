@@ -11,8 +11,8 @@ import torch
 import torchvision
 from skimage import data as skdata
 
-from caevpr import backbones as B
-from caevpr.params import BackboneName
+from caevpr.models import backbones as B
+from caevpr.stages.params import BackboneName
 
 # ImageNet class indices of the three domestic-cat classes (tabby, tiger cat, Egyptian cat)
 CAT_CLASSES = {281, 282, 285}

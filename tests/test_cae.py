@@ -2,7 +2,7 @@
 import pytest
 import torch
 
-from caevpr.cae import CAE, CAEConfig, CAEShapeError, PLANS, encoder_grids, plan_for
+from caevpr.models.cae import CAE, CAEConfig, CAEShapeError, PLANS, encoder_grids, plan_for
 
 
 def _expected_parameters(c: int, widths: tuple[int, int, int], blocks) -> int:

@@ -14,8 +14,10 @@ import cv2
 import numpy as np
 import pytest
 
-from caevpr import cli, modelcard
-from caevpr import describe as D
+from caevpr.cli import commands
+from caevpr.release import modelcard
+from caevpr.release import descriptor_files
+from caevpr.release import describer
 from conftest import smooth_rgb, tiny_model
 
 @pytest.fixture(scope="module")
@@ -35,7 +37,7 @@ def images(tmp_path_factory) -> Path:
 
 
 def _run(capsys, *args) -> tuple[int, str, str]:
-    code = cli.main([str(a) for a in args])
+    code = commands.main([str(a) for a in args])
     out = capsys.readouterr()
     return code, out.out, out.err
 
@@ -45,7 +47,7 @@ def test_describe_writes_npy_h5_and_faiss_that_read_back_alike(model, images, tm
         code, out, err = _run(capsys, "describe", "--model", model, images / "db", "--out", tmp_path / f"db.{ext}")
         assert code == 0, err
         assert f"5 descriptors of {modelcard.read(model).dim} dimensions" in out
-    npy = D.load(tmp_path / "db.npy")
+    npy = descriptor_files.load(tmp_path / "db.npy")
     assert npy.names == [f"img{i}.png" for i in range(1, 6)]  # natural order, relative to the common folder
     assert np.allclose(np.linalg.norm(npy.vectors, axis=1), 1, atol=1e-5)
     import h5py
@@ -53,21 +55,21 @@ def test_describe_writes_npy_h5_and_faiss_that_read_back_alike(model, images, tm
     with h5py.File(tmp_path / "db.h5", "r") as fd:  # hloc: one group per image name, a global_descriptor in it
         assert sorted(fd) == npy.names
         assert np.array_equal(fd["img3.png"]["global_descriptor"][()], npy.vectors[2])
-    assert np.allclose(D.load(tmp_path / "db.faiss").vectors, npy.vectors)
+    assert np.allclose(descriptor_files.load(tmp_path / "db.faiss").vectors, npy.vectors)
     assert not list(tmp_path.glob(".*partial*"))  # the chunks are removed once the file is complete
 
 
 def test_a_killed_describe_resumes_from_its_saved_chunks(model, images, tmp_path):
-    describer = D.Describer(model)
-    imgs = D.gather([str(images / "db")])
+    d = describer.Describer(model)
+    imgs = describer.gather([str(images / "db")])
     partial = tmp_path / ".out.partial"
-    full = describer.describe(imgs, partial, chunk=2)
+    full = d.describe(imgs, partial, chunk=2)
     (partial / "chunk-000001.npy").unlink()  # as if killed while the second chunk was computed
     first = np.load(partial / "chunk-000000.npy")
     np.save(partial / "chunk-000000.npy", first * 0 + 7)  # a marker: a resumed run must not recompute it
-    again = describer.describe(imgs, partial, chunk=2)
+    again = d.describe(imgs, partial, chunk=2)
     assert (again[:2] == 7).all() and np.allclose(again[2:], full[2:])
-    assert np.allclose(describer.describe(imgs[:4], partial, chunk=2), full[:4])  # other images: starts over
+    assert np.allclose(d.describe(imgs[:4], partial, chunk=2), full[:4])  # other images: starts over
 
 
 def test_describe_on_a_full_disk_says_so_in_one_line_and_the_rerun_resumes(model, images, tmp_path, capsys, monkeypatch):
@@ -82,7 +84,7 @@ def test_describe_on_a_full_disk_says_so_in_one_line_and_the_rerun_resumes(model
         saved.append(1)
         real(fh, arr, *args, **kwargs)
 
-    monkeypatch.setattr(D.np, "save", short_at_the_third_chunk)
+    monkeypatch.setattr(describer.np, "save", short_at_the_third_chunk)
     out = tmp_path / "full" / "db.npy"
     code, _, err = _run(capsys, "describe", "--model", model, images / "db", "--out", out, "--chunk", 1)
     partial = out.with_name(".db.npy.partial")
@@ -91,7 +93,7 @@ def test_describe_on_a_full_disk_says_so_in_one_line_and_the_rerun_resumes(model
     assert said[0].startswith(f"caevpr describe: {partial}: disk full: writing chunk-000002.npy needed ")
     assert "free there" in said[0] and "rerun: it resumes" in said[0]
     assert sorted(f.name for f in partial.glob("chunk-*")) == ["chunk-000000.npy", "chunk-000001.npy"] and not out.exists()
-    monkeypatch.setattr(D.np, "save", real)
+    monkeypatch.setattr(describer.np, "save", real)
     assert _run(capsys, "describe", "--model", model, images / "db", "--out", out, "--chunk", 1)[0] == 0
     assert np.array_equal(np.load(out), np.load(tmp_path / "clean.npy"))
 

@@ -2,7 +2,7 @@
 import numpy as np
 import pytest
 
-from caevpr.data import DatasetError, EvalPair, Traversal
+from caevpr.datasets.traversal import DatasetError, EvalPair, Traversal
 
 
 def trav(name, xs=None, frames=None):

@@ -9,7 +9,7 @@ import pandas as pd
 import pytest
 import torch
 
-from caevpr import train as T
+from caevpr.store import checkpoints as T
 from test_train import _params, _run, _world
 
 # Without SyncBatchNorm (CUDA only), each CPU process normalises its half batch with its own statistics,

@@ -11,11 +11,11 @@ import cv2
 import numpy as np
 import pytest
 
-from caevpr import features as F
-from caevpr import split as S
-from caevpr.data import Degradation, Traversal
-from caevpr.images import degraded, read_image
-from caevpr.params import ParamsError, parse
+from caevpr.store import features as F
+from caevpr.datasets import split as S
+from caevpr.datasets.traversal import Degradation, Traversal
+from caevpr.datasets.images import degraded, read_image
+from caevpr.stages.params import ParamsError, parse
 from conftest import ROOT, copy_repo, dvc, smooth_rgb
 
 import yaml

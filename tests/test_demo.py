@@ -3,26 +3,28 @@ import cv2
 import numpy as np
 import pytest
 
-from caevpr import demo, params, robotcar
-from caevpr.data import EvalPair, Traversal
-from caevpr.images import read_image
+from caevpr.datasets import town
+from caevpr.stages import params
+from caevpr.datasets import robotcar
+from caevpr.datasets.traversal import EvalPair, Traversal
+from caevpr.datasets.images import read_image
 
 
 @pytest.fixture(scope="module")
 def world():
-    return demo.build_world(seed=3, blocks=6, block_m=80.0, street_m=14.0, route_m=1200.0)
+    return town.build_world(seed=3, blocks=6, block_m=80.0, street_m=14.0, route_m=1200.0)
 
 
 def test_rendering_is_deterministic(world):
-    a, b = demo.Renderer(world, 96, 72), demo.Renderer(world, 96, 72)
-    d = demo.plan_drive(world, "x", "night", seed=5, frame_m=10.0)
+    a, b = town.Renderer(world, 96, 72), town.Renderer(world, 96, 72)
+    d = town.plan_drive(world, "x", "night", seed=5, frame_m=10.0)
     np.testing.assert_array_equal(a.frame(d, 3), b.frame(d, 3))
-    assert demo.build_world(3, 6, 80.0, 14.0, 1200.0).route.tolist() == world.route.tolist()
+    assert town.build_world(3, 6, 80.0, 14.0, 1200.0).route.tolist() == world.route.tolist()
 
 
 def _tiny_pixels(world, condition, seed):
-    r = demo.Renderer(world, 160, 120)
-    d = demo.plan_drive(world, condition, condition, seed, frame_m=6.0)
+    r = town.Renderer(world, 160, 120)
+    d = town.plan_drive(world, condition, condition, seed, frame_m=6.0)
     feats = []
     for k in range(len(d.timestamps)):
         g = cv2.resize(cv2.cvtColor(r.frame(d, k), cv2.COLOR_RGB2GRAY), (32, 24), interpolation=cv2.INTER_AREA)
@@ -59,7 +61,7 @@ def test_generate_writes_the_robotcar_sdk_layout(tmp_path):
                           width=64, height=48, gps_noise_m=1.0,
                           traversals=[params.DemoTraversal(name="a", condition="sun_cloud"),
                                       params.DemoTraversal(name="b", condition="snow")])
-    summary = demo.generate(p, tmp_path / "demo", workers=1)
+    summary = town.generate(p, tmp_path / "demo", workers=1)
     for name in ("a", "b"):
         run = robotcar.read_run(tmp_path / "demo", name, "x")
         assert len(run) == summary["traversals"][name]["images"] >= 10
@@ -71,12 +73,12 @@ def test_generate_writes_the_robotcar_sdk_layout(tmp_path):
 
 def test_the_town_is_rendered_only_when_the_run_reads_it(tmp_path):
     """configs/nordland.yaml reads real data: its demo stage leaves a note, not minutes of rendering."""
-    from caevpr import params
+    from caevpr.stages import params
     from conftest import ROOT
 
-    assert demo.needed(params.load(ROOT / "params.yaml"), "data/demo")
+    assert town.needed(params.load(ROOT / "params.yaml"), "data/demo")
     nordland = params.load(ROOT / "configs/nordland.yaml")
-    assert not demo.needed(nordland, "data/demo") and not demo.needed(params.load(ROOT / "configs/paper.yaml"), "data/demo")
+    assert not town.needed(nordland, "data/demo") and not town.needed(params.load(ROOT / "configs/paper.yaml"), "data/demo")
     out = tmp_path / "demo"
-    assert demo.skip(out, nordland.data.root) == {"rendered": False, "data.root": nordland.data.root}
-    assert [p.name for p in out.iterdir()] == [demo.SKIPPED] and nordland.data.root in (out / demo.SKIPPED).read_text()
+    assert town.skip(out, nordland.data.root) == {"rendered": False, "data.root": nordland.data.root}
+    assert [p.name for p in out.iterdir()] == [town.SKIPPED] and nordland.data.root in (out / town.SKIPPED).read_text()

@@ -5,10 +5,10 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from caevpr import differences as D
-from caevpr.params import ParamsError, load, parse
-from caevpr.report import PairResults
-from caevpr.stats import average_precision, mean_interval, resample_indices
+from caevpr.report import differences as D
+from caevpr.stages.params import ParamsError, load, parse
+from caevpr.report.pair_results import PairResults
+from caevpr.retrieval.stats import average_precision, mean_interval, resample_indices
 
 N = 300
 

@@ -9,11 +9,16 @@ import torch
 import yaml
 from sklearn.decomposition import PCA
 
-from caevpr import baselines as BL
-from caevpr import evaluate as E
-from caevpr import methods as MT
-from caevpr import report as RP
-from caevpr import train as T
+from caevpr.models import pooling
+from caevpr.models import pca
+from caevpr.models import projection
+from caevpr.stages import descriptors
+from caevpr.stages import evaluate
+from caevpr.stages import methods as MT
+from caevpr.report import pair_results, paper_figures, tables
+from caevpr.retrieval import search
+from caevpr.store import mapsets
+from caevpr.store import checkpoints
 from conftest import ROOT
 from test_train import CFG, _params, _run, _world
 
@@ -22,44 +27,44 @@ def test_pooling_by_hand():
     maps = np.zeros((1, 2, 2, 2), dtype=np.float32)
     maps[0, 0] = [[1, 3], [0, 0]]  # channel 0
     maps[0, 1] = [[-1, -1], [-1, -1]]  # channel 1: all negative
-    assert np.allclose(BL.pool(maps, "max"), np.array([[3.0, -1.0]]) / np.sqrt(10))
-    assert np.allclose(BL.pool(maps, "avg"), np.array([[1.0, -1.0]]) / np.sqrt(2))
-    gem = BL.pool(maps, "gem", p=3.0)  # negative values clamp to ~0 in GeM
+    assert np.allclose(pooling.pool(maps, "max"), np.array([[3.0, -1.0]]) / np.sqrt(10))
+    assert np.allclose(pooling.pool(maps, "avg"), np.array([[1.0, -1.0]]) / np.sqrt(2))
+    gem = pooling.pool(maps, "gem", p=3.0)  # negative values clamp to ~0 in GeM
     assert gem[0, 0] == pytest.approx(1.0, abs=1e-6) and abs(gem[0, 1]) < 1e-5
     with pytest.raises(ValueError, match="pooling"):
-        BL.pool(maps, "median")
+        pooling.pool(maps, "median")
 
 
 def test_gram_pca_matches_scikit_learn_pca(tmp_path):
     split, stores = _world(tmp_path)
-    maps = T.region_set(split, stores, "train")
+    maps = mapsets.region_set(split, stores, "train")
     flat = maps.read(np.arange(len(maps))).numpy().reshape(len(maps), -1)
     flat /= np.linalg.norm(flat, axis=1, keepdims=True)
     ref = PCA(n_components=5, svd_solver="full").fit(flat)  # the exact reference (svd_solver "auto" is randomized here)
     d = flat.shape[1]
     # all columns at once; blocks of 7 columns (the last one short); the randomized eigen solver; through a transform
     for kw in ({}, {"block_bytes": 4 * len(maps) * 7}, {"exact_up_to": 4}, {"transform": lambda m: 3 * m}):
-        pca = BL.fit_pca(maps, 5, **kw)
-        assert pca.components.shape == (5, d), kw
-        np.testing.assert_allclose(pca.explained_variance, ref.explained_variance_, rtol=1e-4, err_msg=str(kw))
-        np.testing.assert_allclose(np.abs(pca.components @ ref.components_.T), np.eye(5), atol=1e-3, err_msg=str(kw))  # a float32 Gram matrix
-        np.testing.assert_allclose(pca.mean, ref.mean_, atol=1e-6, err_msg=str(kw))
+        fitted = pca.fit_pca(maps, 5, **kw)
+        assert fitted.components.shape == (5, d), kw
+        np.testing.assert_allclose(fitted.explained_variance, ref.explained_variance_, rtol=1e-4, err_msg=str(kw))
+        np.testing.assert_allclose(np.abs(fitted.components @ ref.components_.T), np.eye(5), atol=1e-3, err_msg=str(kw))  # a float32 Gram matrix
+        np.testing.assert_allclose(fitted.mean, ref.mean_, atol=1e-6, err_msg=str(kw))
     # capped at the rank of the centred training maps (N - 1), every component still of unit length
-    full = BL.fit_pca(maps, 500)
-    assert full.dim == len(maps) - 1 == BL.pca_rank(len(maps))
+    full = pca.fit_pca(maps, 500)
+    assert full.dim == len(maps) - 1 == pca.pca_rank(len(maps))
     np.testing.assert_allclose(full.components @ full.components.T, np.eye(full.dim), atol=1e-4)
     ref_full = PCA(n_components=len(maps) - 1, svd_solver="full").fit(flat)
     np.testing.assert_allclose(full.explained_variance, ref_full.explained_variance_, rtol=1e-3, atol=1e-9)
     # streamed to a file a block at a time, and read back memory-mapped: the same model
-    streamed = BL.fit_pca(maps, 5, out=tmp_path / "p.npz", block_bytes=4 * len(maps) * 7)
+    streamed = pca.fit_pca(maps, 5, out=tmp_path / "p.npz", block_bytes=4 * len(maps) * 7)
     assert isinstance(streamed.components.base, np.memmap) or isinstance(streamed.components, np.memmap)
-    np.testing.assert_allclose(streamed.components, pca.components, atol=1e-6)
-    np.testing.assert_allclose(streamed.explained_variance, pca.explained_variance, rtol=1e-6)
+    np.testing.assert_allclose(streamed.components, fitted.components, atol=1e-6)
+    np.testing.assert_allclose(streamed.explained_variance, fitted.explained_variance, rtol=1e-6)
     z = streamed.project(flat.reshape(len(maps), *maps.shape), whiten=True)
     np.testing.assert_allclose(np.linalg.norm(z, axis=1), 1.0, rtol=1e-5)
-    np.testing.assert_allclose(np.abs(z), np.abs(pca.project(flat.reshape(len(maps), *maps.shape), whiten=True)), atol=1e-5)
-    pca.save(tmp_path / "q.npz")
-    np.testing.assert_array_equal(BL.PCAModel.load(tmp_path / "q.npz").components, pca.components)
+    np.testing.assert_allclose(np.abs(z), np.abs(fitted.project(flat.reshape(len(maps), *maps.shape), whiten=True)), atol=1e-5)
+    fitted.save(tmp_path / "q.npz")
+    np.testing.assert_array_equal(pca.PCAModel.load(tmp_path / "q.npz").components, fitted.components)
 
 
 def test_the_regularised_whitening_is_scikit_learns_oas_shrinkage_of_the_pca_codes(tmp_path):
@@ -69,27 +74,27 @@ def test_the_regularised_whitening_is_scikit_learns_oas_shrinkage_of_the_pca_cod
     from sklearn.covariance import oas
 
     split, stores = _world(tmp_path)
-    maps = T.region_set(split, stores, "train")
-    pca = BL.fit_pca(maps, 500)  # full rank: N - 1 components
-    assert pca.samples == len(maps)
+    maps = mapsets.region_set(split, stores, "train")
+    fitted = pca.fit_pca(maps, 500)  # full rank: N - 1 components
+    assert fitted.samples == len(maps)
     x = maps.read(np.arange(len(maps))).numpy()
-    codes = (BL._flat_normalised(x) - pca.mean) @ pca.components.T
+    codes = (pooling.flat_normalised(x) - fitted.mean) @ fitted.components.T
     shrunk_cov, shrinkage = oas(codes)
-    assert BL.oas_shrinkage(pca.explained_variance, pca.samples) == pytest.approx(shrinkage, rel=1e-4)
+    assert pca.oas_shrinkage(fitted.explained_variance, fitted.samples) == pytest.approx(shrinkage, rel=1e-4)
     # the codes' covariance is diagonal (PCA), so OAS's estimate is too, with the shrunk variances on it
-    np.testing.assert_allclose(np.diag(shrunk_cov) * len(maps) / (len(maps) - 1), pca.shrunk_variance(), rtol=1e-3)
-    z = pca.project(x, whiten=True, shrunk=True)
-    want = codes / np.sqrt(pca.shrunk_variance() + 1e-9)
+    np.testing.assert_allclose(np.diag(shrunk_cov) * len(maps) / (len(maps) - 1), fitted.shrunk_variance(), rtol=1e-3)
+    z = fitted.project(x, whiten=True, shrunk=True)
+    want = codes / np.sqrt(fitted.shrunk_variance() + 1e-9)
     np.testing.assert_allclose(z, want / np.linalg.norm(want, axis=1, keepdims=True), atol=1e-5)
-    ratio = pca.explained_variance.max() / pca.explained_variance.min()
-    assert pca.shrunk_variance().max() / pca.shrunk_variance().min() < ratio  # the weights of the smallest components are bounded
-    five = BL.fit_pca(maps, 5)  # a whitened CAE's smaller dimensions are the larger fit's first components
-    np.testing.assert_allclose(np.abs(pca.truncated(5).components @ five.components.T), np.eye(5), atol=1e-4)
-    np.testing.assert_allclose(pca.truncated(5).explained_variance, five.explained_variance, rtol=1e-6)
-    pca.save(tmp_path / "r.npz")
-    assert BL.PCAModel.load(tmp_path / "r.npz").samples == len(maps)
+    ratio = fitted.explained_variance.max() / fitted.explained_variance.min()
+    assert fitted.shrunk_variance().max() / fitted.shrunk_variance().min() < ratio  # the weights of the smallest components are bounded
+    five = pca.fit_pca(maps, 5)  # a whitened CAE's smaller dimensions are the larger fit's first components
+    np.testing.assert_allclose(np.abs(fitted.truncated(5).components @ five.components.T), np.eye(5), atol=1e-4)
+    np.testing.assert_allclose(fitted.truncated(5).explained_variance, five.explained_variance, rtol=1e-6)
+    fitted.save(tmp_path / "r.npz")
+    assert pca.PCAModel.load(tmp_path / "r.npz").samples == len(maps)
     with pytest.raises(ValueError, match="refit it"):
-        BL.PCAModel(pca.mean, pca.components, pca.explained_variance).project(x, whiten=True, shrunk=True)
+        pca.PCAModel(fitted.mean, fitted.components, fitted.explained_variance).project(x, whiten=True, shrunk=True)
 
 
 def test_randomized_eigen_solver_finds_the_top_eigenpairs():
@@ -97,7 +102,7 @@ def test_randomized_eigen_solver_finds_the_top_eigenpairs():
     basis = np.linalg.qr(rng.normal(size=(300, 300)))[0]
     spectrum = 0.9 ** np.arange(300)  # a decaying spectrum, as a PCA's is
     gram = torch.from_numpy(basis @ np.diag(spectrum) @ basis.T)
-    w, u = BL._top_eigen(gram, 10, exact_up_to=100)
+    w, u = pca._top_eigen(gram, 10, exact_up_to=100)
     np.testing.assert_allclose(w.numpy(), spectrum[:10], rtol=1e-6)
     np.testing.assert_allclose(np.abs(u.numpy().T @ basis[:, :10]), np.eye(10), atol=1e-5)
 
@@ -106,37 +111,37 @@ def test_evaluation_and_report_from_saved_results(tmp_path):
     _run(tmp_path, "model", _params(epochs=2))
     split, stores = _world(tmp_path / "again")
     pair = split.pair("day", "night", "test")
-    ctx = E.Context(stores={"synthetic": stores})
-    ctx.pcas[("synthetic", 4)] = BL.fit_pca(T.region_set(split, stores, "train"), 4)
-    ctx.caes[CFG.name] = T.load_model(tmp_path / "model" / T.LAST, stores["day"].shape[1:])
+    ctx = descriptors.Context(stores={"synthetic": stores})
+    ctx.pcas[("synthetic", 4)] = pca.fit_pca(mapsets.region_set(split, stores, "train"), 4)
+    ctx.caes[CFG.name] = checkpoints.load_model(tmp_path / "model" / checkpoints.LAST, stores["day"].shape[1:])
     methods = [MT.Method("raw", "synthetic", 8 * 16 * 12), MT.Method("gem", "synthetic", 8),
                MT.Method("pca_whiten", "synthetic", 4, config="4"), MT.Method("pca_whiten_reg", "synthetic", 4, config="4"),
                MT.Method("cae", "synthetic", 4, config=CFG.name)]
     val_pair = split.validation_pair("day", "night")
     assert val_pair.region == "val" and split.validation_pair("night", "day") is None
-    results = [E.evaluate_method(m, ctx, pair, (1, 5, 10), keep=3, bins=20, validation_pair=val_pair) for m in methods]
+    results = [evaluate.evaluate_method(m, ctx, pair, (1, 5, 10), keep=3, bins=20, validation_pair=val_pair) for m in methods]
     raw = results[0]
     assert raw.recall[1] > 0.9  # the synthetic places are easy for the raw map
     assert raw.distances.true_counts.sum() == sum(len(p) for p in pair.positives)
     assert raw.distances.true_counts.sum() + raw.distances.false_counts.sum() == pair.n_queries * len(pair.database)
     missing = [MT.Method("netvlad", "vgg16", 4096, missing="a checkpoint")]
-    plan = E.block_plan(results, pair)
+    plan = evaluate.block_plan(results, pair)
     assert plan.window == 3 and plan.block >= 3  # frames +-1: three correct database images per query
-    E.add_intervals(results, plan, (1, 5, 10))
+    evaluate.add_intervals(results, plan, (1, 5, 10))
     validation = {r.method.name: r.validation for r in results}
     assert all(0 <= v["AP"] <= 1 for v in validation.values())
     for m, r in zip(methods, results):  # the test pair's database descriptors, reused: as if made afresh
-        assert r.validation == pytest.approx(E.validate(m, ctx, val_pair, (1, 5, 10)))
+        assert r.validation == pytest.approx(evaluate.validate(m, ctx, val_pair, (1, 5, 10)))
     for m in methods[2:4]:  # the PCA codes made once for the PCA kinds: the descriptors map_fn gives, exactly
-        made = E.descriptors(m, ctx, pair.database).values
-        direct = E._chunked(stores["day"], stores["day"].rows(pair.database.images), E.map_fn(m, ctx), ctx.chunk)
-        np.testing.assert_array_equal(made, E.retrieval.l2_normalise(direct))
-    E.write_results(pair, results, missing, tmp_path / "eval" / pair.name, tmp_path / "plots" / pair.name,
+        made = descriptors.descriptors(m, ctx, pair.database).values
+        direct = descriptors._chunked(stores["day"], stores["day"].rows(pair.database.images), descriptors.map_fn(m, ctx), ctx.chunk)
+        np.testing.assert_array_equal(made, search.l2_normalise(direct))
+    evaluate.write_results(pair, results, missing, tmp_path / "eval" / pair.name, tmp_path / "plots" / pair.name,
                     tmp_path / "metrics.json", plan=plan, validation=validation, validation_pair=val_pair)
-    pr = pd.read_csv(tmp_path / "plots" / pair.name / E.PR_FILE)  # one file, every method: one chart in dvc plots
+    pr = pd.read_csv(tmp_path / "plots" / pair.name / evaluate.PR_FILE)  # one file, every method: one chart in dvc plots
     assert list(dict.fromkeys(pr["method"])) == [r.method.curve_label for r in results]
     assert (pr.loc[pr["name"] == "raw synthetic", "precision"].to_numpy() == pytest.approx(raw.pr.precision, abs=1e-5))
-    dist = pd.read_csv(tmp_path / "plots" / pair.name / E.DISTANCES_FILE)
+    dist = pd.read_csv(tmp_path / "plots" / pair.name / evaluate.DISTANCES_FILE)
     assert dist.loc[dist["name"] == "gem synthetic", "false"].sum() == results[1].distances.false_counts.sum()
     flat = json.loads((tmp_path / "metrics.json").read_text())
     assert flat["raw synthetic"]["R@1"] == pytest.approx(round(raw.recall[1], 4))
@@ -145,13 +150,13 @@ def test_evaluation_and_report_from_saved_results(tmp_path):
         assert all(iv.low <= iv.value <= iv.high for iv in r.intervals.values())
         assert {"R@1 low", "R@1 high", "AP low", "AP high"} <= set(flat[r.method.name])
 
-    loaded = RP.load(tmp_path / "eval", tmp_path / "plots", [pair.name])
+    loaded = pair_results.load(tmp_path / "eval", tmp_path / "plots", [pair.name])
     assert loaded[pair.name].plan == plan and loaded[pair.name].validation["methods"] == validation
     for r in results:  # the paired tests read every top-1 similarity exactly as float32 computed it
-        correct, sim = RP.top1(loaded[pair.name], r.method.name)
+        correct, sim = pair_results.top1(loaded[pair.name], r.method.name)
         assert (correct == r.top1_correct).all() and (sim.astype(np.float32) == r.top1_similarity).all()
     assert loaded[pair.name].distances.groupby("method")["true"].sum()["raw synthetic"] == raw.distances.true_counts.sum()
-    t3, t3_md = RP.table3(loaded)
+    t3, t3_md = tables.table3(loaded)
     bounds = [f"{c} {b}" for c in ("AP", "R@1", "R@5", "R@10") for b in ("low", "high")]
     assert list(t3.columns) == ["Dataset", "Method", "AP", "R@1", "R@5", "R@10", *bounds, "note"] and len(t3) == 6
     assert list(t3_md.columns) == ["Dataset", "Method", "AP", "R@1", "R@5", "R@10", "note"]
@@ -160,32 +165,32 @@ def test_evaluation_and_report_from_saved_results(tmp_path):
     assert t3["note"].iloc[-1] == "not available: needs a checkpoint" and t3["AP"].isna().iloc[-1]
     best = t3["R@1"].max()
     assert any(f"**{best:.3f}**" in v for v in t3_md["R@1"])
-    assert RP.not_available(loaded)["status"].str.contains("not available: needs a checkpoint").all()
-    t2 = RP.table2(loaded, pair.name)
+    assert tables.not_available(loaded)["status"].str.contains("not available: needs a checkpoint").all()
+    t2 = tables.table2(loaded, pair.name)
     assert t2[["d1", "d2", "d3", "variant"]].iloc[0].tolist() == [4, 4, 4, "c1"]
     matplotlib.use("Agg", force=True)  # tests only: notebooks keep their inline backend
-    fig5 = RP.figure5(loaded, "t")
+    fig5 = paper_figures.figure5(loaded, "t")
     bars = [c for c in fig5.axes[0].containers if type(c).__name__ == "ErrorbarContainer"]
     assert len(bars) == 3  # the CAE's and the two PCA-whitenings' AP over their dimensions, with 95% intervals
-    for fig in (fig5, RP.figure6(loaded, [m.name for m in methods], "t"),
-                RP.figure7(loaded, [m.name for m in methods], "t")):
+    for fig in (fig5, paper_figures.figure6(loaded, [m.name for m in methods], "t"),
+                paper_figures.figure7(loaded, [m.name for m in methods], "t")):
         assert fig.axes
     # the paper's cells: none has a counterpart unless a pair is declared to be one of the paper's datasets
-    vs = RP.paper_vs_run(loaded, {}, {"synthetic": "random"})
+    vs = tables.paper_vs_run(loaded, {}, {"synthetic": "random"})
     assert len(vs) == 30 * 4 and vs["this run"].isna().all()
     assert vs["note"].str.contains("no pair of this run is").all()
     assert vs.query("dataset == 'Nordland' and method == 'OursV (4096d)' and metric == 'R@1'")["paper"].item() == 0.946
     with pytest.raises(ValueError, match="not in the paper's Table 3"):
-        RP.paper_vs_run(loaded, {pair.name: "Oxford"}, {})
+        tables.paper_vs_run(loaded, {pair.name: "Oxford"}, {})
     with pytest.raises(FileNotFoundError, match="run dvc repro"):
-        RP.load(tmp_path / "eval", tmp_path / "plots", ["nope"])
+        pair_results.load(tmp_path / "eval", tmp_path / "plots", ["nope"])
 
 
 @pytest.mark.parametrize("config", ["params.yaml", "configs/paper.yaml"])
 def test_listed_cae_dimensions_are_those_of_the_models(config):
-    from caevpr import params
-    from caevpr.backbones import output_shape
-    from caevpr.cae import CAE, CAEConfig
+    from caevpr.stages import params
+    from caevpr.models.backbones import output_shape
+    from caevpr.models.cae import CAE, CAEConfig
 
     P = params.load(ROOT / config)
     available, _ = MT.listed(P)
@@ -213,7 +218,7 @@ def test_pcas_capped_to_the_same_dimension_are_scored_once():
 
 
 def test_equal_dimension_baselines_fit_pca_at_every_trained_caes_size():
-    from caevpr import params
+    from caevpr.stages import params
 
     P = params.load("params.yaml")
     dims = MT.pca_dimensions(P, "efficientnet_lite0")
@@ -229,17 +234,17 @@ def test_the_random_projection_is_reproducible_and_keeps_similarities():
     rng = np.random.default_rng(0)
     maps = rng.standard_normal((6, 8, 25, 30)).astype(np.float32)  # D = 6000: two blocks
     maps[1] = maps[0] + 0.3 * rng.standard_normal(maps[0].shape)  # a near copy of map 0
-    rp = BL.RandomProjection(512)
+    rp = projection.RandomProjection(512)
     z = rp.project(maps)
     assert z.shape == (6, 512) and np.allclose(np.linalg.norm(z, axis=1), 1, atol=1e-5)
-    assert np.array_equal(z, BL.RandomProjection(512).project(maps)) and not np.allclose(z, BL.RandomProjection(512, seed=1).project(maps))
-    streamed = BL.RandomProjection(512)
+    assert np.array_equal(z, projection.RandomProjection(512).project(maps)) and not np.allclose(z, projection.RandomProjection(512, seed=1).project(maps))
+    streamed = projection.RandomProjection(512)
     object.__setattr__(streamed, "HOLD_BYTES", 0)  # as for a matrix too big to hold: drawn block by block
     assert np.allclose(streamed.project(maps), z, atol=1e-5)
     x = maps.reshape(6, -1)
     x = x / np.linalg.norm(x, axis=1, keepdims=True)
     assert np.abs(z @ z.T - x @ x.T).max() < 0.15  # Johnson-Lindenstrauss: cosines kept to about 1/sqrt(512)
-    from caevpr import params
+    from caevpr.stages import params
 
     P = params.load("params.yaml")
     assert {("rp", 1024), ("rp", 4096)} <= {(m.kind, m.dim) for m in MT.listed(P)[0]}
@@ -247,26 +252,26 @@ def test_the_random_projection_is_reproducible_and_keeps_similarities():
 
 def test_projecting_a_pairs_maps_together_has_the_law_of_one_drawn_gaussian_matrix(tmp_path):
     split, stores = _world(tmp_path)
-    maps = T.region_set(split, stores, "train")
+    maps = mapsets.region_set(split, stores, "train")
     m = maps.read(np.arange(len(maps))).numpy()
-    rp = BL.RandomProjection(16)
+    rp = projection.RandomProjection(16)
     z = rp.project_together(maps)
     assert z.shape == (len(maps), 16) and np.allclose(np.linalg.norm(z, axis=1), 1, atol=1e-5)
-    assert np.array_equal(z, BL.RandomProjection(16).project_together(maps))  # one draw per seed
+    assert np.array_equal(z, projection.RandomProjection(16).project_together(maps))  # one draw per seed
     # every pair's projected cosine, averaged over 200 seeds, as with a drawn matrix (each within ~3.5 standard
     # errors, 0.085); sampling with the Gram matrix itself as the root instead of its square root gives 0.5
-    drawn = np.mean([(lambda y: y @ y.T)(BL.RandomProjection(16, seed).project(m)) for seed in range(200)], axis=0)
-    together = np.mean([(lambda y: y @ y.T)(BL.RandomProjection(16, seed).project_together(maps)) for seed in range(200)], axis=0)
+    drawn = np.mean([(lambda y: y @ y.T)(projection.RandomProjection(16, seed).project(m)) for seed in range(200)], axis=0)
+    together = np.mean([(lambda y: y @ y.T)(projection.RandomProjection(16, seed).project_together(maps)) for seed in range(200)], axis=0)
     assert np.abs(drawn - together).max() < 0.15
     # the evaluation projects a pair's database and queries together when they are fewer maps than the dimension
     pair = split.pair("day", "night", "test")
-    ctx = E.Context(stores={"synthetic": stores})
-    db, q = E.pair_descriptors(MT.Method("rp", "synthetic", 512, config="512"), ctx, pair)
+    ctx = descriptors.Context(stores={"synthetic": stores})
+    db, q = evaluate.pair_descriptors(MT.Method("rp", "synthetic", 512, config="512"), ctx, pair)
     assert db.values.shape == (len(pair.database), 512) and q.values.shape == (pair.n_queries, 512)
 
 
 def test_every_seed_of_a_configuration_is_its_own_method_of_one_group():
-    from caevpr import params
+    from caevpr.stages import params
 
     raw = yaml.safe_load((ROOT / "params.yaml").read_text())
     raw["train"].update(d3=[32], seeds=[43, 7])
@@ -281,7 +286,7 @@ def test_every_seed_of_a_configuration_is_its_own_method_of_one_group():
 def test_every_c1_cae_is_also_listed_with_its_codes_whitened_at_its_size_and_1024():
     """OursA + whitening (issue 43, beyond the paper): per c1 CAE and seed, its codes PCA-whitened at its own
     dimension and at 1024; grouped over seeds like the CAE, never a c2 one, and off with evaluate.whiten_caes."""
-    from caevpr import params
+    from caevpr.stages import params
 
     raw = yaml.safe_load((ROOT / "params.yaml").read_text())
     raw["train"].update(d3=[32, 128], seeds=[43, 7], variants=["c1", "c2"])

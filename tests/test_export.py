@@ -10,9 +10,10 @@ import numpy as np
 import onnx
 import pytest
 
-from caevpr import cli, modelcard
-from caevpr import describe as D
-from caevpr.export import INPUT, OUTPUT, prepare, session
+from caevpr.cli import commands
+from caevpr.release import modelcard
+from caevpr.release import describer as D
+from caevpr.release.onnx import INPUT, OUTPUT, prepare, session
 from conftest import smooth_rgb, tiny_model
 
 
@@ -33,7 +34,7 @@ def images(tmp_path_factory) -> list[Path]:
 @pytest.fixture(scope="module")
 def graph(model, tmp_path_factory) -> Path:
     path = tmp_path_factory.mktemp("onnx") / "descriptor.onnx"
-    assert cli.main(["export", "--model", str(model), "--onnx", str(path)]) == 0
+    assert commands.main(["export", "--model", str(model), "--onnx", str(path)]) == 0
     return path
 
 
@@ -63,10 +64,10 @@ def test_the_graph_says_what_it_takes_and_gives(model, graph):
 
 
 def test_export_refuses_a_bad_name_or_an_incomplete_model_and_leaves_no_file(model, tmp_path, capsys):
-    assert cli.main(["export", "--model", str(model), "--onnx", str(tmp_path / "d.pt")]) == 2
+    assert commands.main(["export", "--model", str(model), "--onnx", str(tmp_path / "d.pt")]) == 2
     assert "d.pt: the file name must end in .onnx" in capsys.readouterr().err
     empty = tmp_path / "efficientnet_lite0_4-4-4_c1_s44"
     empty.mkdir()
-    assert cli.main(["export", "--model", str(empty), "--onnx", str(tmp_path / "d.onnx")]) == 2
+    assert commands.main(["export", "--model", str(empty), "--onnx", str(tmp_path / "d.onnx")]) == 2
     assert "no model card" in capsys.readouterr().err
     assert not list(tmp_path.glob("*.onnx")) and not list(tmp_path.glob(".*tmp*"))

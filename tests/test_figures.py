@@ -10,7 +10,8 @@ import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
 import pytest  # noqa: E402
 
-from caevpr import plots, report  # noqa: E402
+from caevpr.report import figures, pair_results, paper_figures
+from caevpr.report import tables  # noqa: E402
 from conftest import ROOT  # noqa: E402
 
 PAIRS = ["night__autumn", "night__snow", "sun_cloud__autumn", "sun_cloud__snow"]
@@ -18,7 +19,7 @@ PAIRS = ["night__autumn", "night__snow", "sun_cloud__autumn", "sun_cloud__snow"]
 
 @pytest.fixture(scope="module")
 def results():
-    return report.load(ROOT / "reports/eval", ROOT / "reports/plots", PAIRS)
+    return pair_results.load(ROOT / "reports/eval", ROOT / "reports/plots", PAIRS)
 
 
 def _lines(ax):
@@ -36,8 +37,8 @@ def _same(c1, c2) -> bool:
 
 
 def test_figure5_draws_each_family_over_its_own_dimensions_and_single_sizes_as_reference_lines(results):
-    fig = report.figure5(results, "test")
-    scores = report.over_seeds(results)
+    fig = paper_figures.figure5(results, "test")
+    scores = tables.over_seeds(results)
     for ax, pair in zip(fig.axes, PAIRS):
         here = scores[scores["pair"] == pair]
         lines = {line.get_label(): line for line in _lines(ax)}
@@ -49,22 +50,22 @@ def test_figure5_draws_each_family_over_its_own_dimensions_and_single_sizes_as_r
                                                         else k == family["label"].iloc[0].rsplit(" (", 1)[0]))
             assert list(line.get_xdata()) == sorted(family["dim"]), (pair, kind)
             assert np.allclose(line.get_ydata(), family.sort_values("dim")["AP"])
-            assert _same(line.get_color(), plots.family_colour(kind))
+            assert _same(line.get_color(), figures.family_colour(kind))
         for _, row in here[here["kind"].isin(["raw", "gem", "max", "avg"])].iterrows():
             line = lines[f"{row['label']} (one size)"]
-            assert np.allclose(line.get_ydata(), row["AP"]) and _same(line.get_color(), plots.family_colour(row["kind"]))
-    assert len({plots.FAMILY_COLOURS[k] for k in ("raw", "gem", "max", "avg", "pca", "pca_whiten", "rp", "cae")}) == 8
+            assert np.allclose(line.get_ydata(), row["AP"]) and _same(line.get_color(), figures.family_colour(row["kind"]))
+    assert len({figures.FAMILY_COLOURS[k] for k in ("raw", "gem", "max", "avg", "pca", "pca_whiten", "rp", "cae")}) == 8
 
 
 def test_figure7_colours_each_method_by_its_family(results):
     first = results[PAIRS[0]].summary["methods"]
     methods = [m for m, x in first.items() if x["kind"] in ("raw", "cae", "gem", "pca_whiten")]
-    fig = report.figure7(results, methods, "test")
+    fig = paper_figures.figure7(results, methods, "test")
     for line in _lines(fig.axes[0]):
         if line.get_linestyle() == "None":
             continue  # the stars
         m = next(x for x in first.values() if line.get_label().startswith(x["label"] + ":"))
-        base = np.array(mcolors.to_rgb(plots.FAMILY_COLOURS[plots.family(m["kind"], m["group"])]))
+        base = np.array(mcolors.to_rgb(figures.FAMILY_COLOURS[figures.family(m["kind"], m["group"])]))
         got = np.array(mcolors.to_rgb(line.get_color()))
         t = (got - base) / np.where(1 - base > 1e-9, 1 - base, 1)  # a shade: the base moved towards white
         assert np.allclose(t[1 - base > 1e-9], t[1 - base > 1e-9][0], atol=1e-6) and 0 <= t.max() <= 0.56, m["label"]
@@ -83,11 +84,11 @@ def test_figure7_names_the_seed_where_several_caes_share_a_label(results):
     pr = pd.concat([r.pr, r.pr[r.pr["method"] == cae].assign(method=twin)])
     two = {PAIRS[0]: dataclasses.replace(r, summary=summary, pr=pr)}
     raw = next(m for m, x in summary["methods"].items() if x["kind"] == "raw")
-    fig = report.figure7(two, [raw, cae, twin], "test")
+    fig = paper_figures.figure7(two, [raw, cae, twin], "test")
     labels = [line.get_label().split(":")[0] for line in _lines(fig.axes[0]) if line.get_linestyle() != "None"]
     label = summary["methods"][cae]["label"]
     assert labels == [summary["methods"][raw]["label"], f"{label} seed 43", f"{label} seed 44"]
-    one = report.figure7({PAIRS[0]: r}, [raw, cae], "test")  # a single seed keeps its plain label
+    one = paper_figures.figure7({PAIRS[0]: r}, [raw, cae], "test")  # a single seed keeps its plain label
     assert label in [line.get_label().split(":")[0] for line in _lines(one.axes[0])]
 
 
@@ -96,10 +97,10 @@ def _figures(results):
     methods = list(first)
     history = pd.read_csv(ROOT / "reports/train/efficientnet_lite0_128-128-128_c1_s43.csv")
     return {
-        "figure 5": report.figure5(results, "test"),
-        "figure 6": report.figure6(results, [methods[0], methods[-1]], "test"),
-        "figure 7": report.figure7(results, methods, "test"),  # every method: a dozen curves
-        "training curves": plots.training_curves(history, "test", raw_r1=0.5),
+        "figure 5": paper_figures.figure5(results, "test"),
+        "figure 6": paper_figures.figure6(results, [methods[0], methods[-1]], "test"),
+        "figure 7": paper_figures.figure7(results, methods, "test"),  # every method: a dozen curves
+        "training curves": figures.training_curves(history, "test", raw_r1=0.5),
     }
 
 

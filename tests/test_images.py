@@ -9,8 +9,9 @@ import cv2
 import numpy as np
 import pytest
 
-from caevpr import datasets, params
-from caevpr.images import IMAGE_SUFFIXES, UnreadableImageError, check_readable, read_image
+from caevpr.datasets import registry
+from caevpr.stages import params
+from caevpr.datasets.images import IMAGE_SUFFIXES, UnreadableImageError, check_readable, read_image
 from conftest import smooth_rgb
 
 
@@ -60,8 +61,8 @@ def test_a_truncated_jpeg_in_a_dataset_is_skipped_and_counted_or_named(tmp_path)
     data = dict(kind="nordland", root=str(tmp_path), traversals=[{"name": "summer", "condition": "summer"},
                                                                   {"name": "winter", "condition": "winter"}])
     with pytest.raises(UnreadableImageError, match="images-00030.jpg: unreadable image"):
-        datasets.open_dataset(params.DataParams(**data))
-    ds = datasets.open_dataset(params.DataParams(**data, skip_unreadable=True))
+        registry.open_dataset(params.DataParams(**data))
+    ds = registry.open_dataset(params.DataParams(**data, skip_unreadable=True))
     assert list(ds.skipped) == [str(victim)] and [len(t) for t in ds.traversals] == [4, 3]
     for t in ds.traversals:
         for path in t.images:

@@ -11,7 +11,10 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from caevpr import landing, notebook, plots
+from caevpr.report import landing
+from caevpr.run import notebook
+from caevpr.report import figures
+from caevpr.report import output
 
 matplotlib.use("Agg", force=True)  # tests only: notebooks keep their inline backend
 
@@ -44,14 +47,14 @@ def _reports(root: Path) -> pd.DataFrame:
     """A reports/ folder as a run leaves it: tables, a plot and a photo figure, notebooks, provenance."""
     t3 = pd.DataFrame({"Dataset": ["dbA vs. qB"] * 2, "Method": ["raw (8-d)", "OursE 8-8-4 c1 (4-d)"],
                        "AP": ["0.412", "**0.733**"], "R@1": ["**0.500**", "0.250"], "note": ["", ""]})
-    plots.save_table(t3, root / "tables/table3_results", "Table 3: a caption naming the dataset.")
+    output.save_table(t3, root / "tables/table3_results", "Table 3: a caption naming the dataset.")
     fig, ax = plt.subplots()
     ax.plot([0, 1])
     fig.suptitle("Figure 5: AP against dimension. demo town")
-    plots.save_figure(fig, root / "figures/fig5_ap_vs_dimension")
-    photo = plots.image_grid({"q": [np.full((24, 32, 3), 0.5)]})
+    output.save_figure(fig, root / "figures/fig5_ap_vs_dimension")
+    photo = figures.image_grid({"q": [np.full((24, 32, 3), 0.5)]})
     photo.suptitle("Figure 1: examples")
-    plots.save_figure(photo, root / "figures/fig1_examples", photo=True)
+    output.save_figure(photo, root / "figures/fig1_examples", photo=True)
     for name in ("00_demo", "05_evaluate_a__b"):
         (root / f"{name}.html").write_text("<html></html>")
         (root / f"{name}.ipynb").write_text("{}")
@@ -88,11 +91,11 @@ def test_the_landing_page_shows_what_ran_the_tables_and_the_figures_and_its_link
 
 
 def test_a_photo_figure_is_one_jpeg_with_its_title(tmp_path):
-    fig = plots.image_grid({"a": [np.random.default_rng(0).random((48, 64, 3))] * 2})
+    fig = figures.image_grid({"a": [np.random.default_rng(0).random((48, 64, 3))] * 2})
     fig.suptitle("Figure 1: dbNight vs. qSnow of robotcar (urban)")
-    assert plots.save_figure(fig, tmp_path / "f", photo=True) == [tmp_path / "f.jpg"]
-    assert plots.figure_title(tmp_path / "f.jpg") == "Figure 1: dbNight vs. qSnow of robotcar (urban)"
-    assert plots.show_photo(fig).format == "jpeg"
+    assert output.save_figure(fig, tmp_path / "f", photo=True) == [tmp_path / "f.jpg"]
+    assert output.figure_title(tmp_path / "f.jpg") == "Figure 1: dbNight vs. qSnow of robotcar (urban)"
+    assert output.show_photo(fig).format == "jpeg"
 
 
 def test_rendered_notebooks_keep_a_progress_bars_last_state_as_plain_text():

@@ -1,6 +1,4 @@
-"""The house: no import circles between modules, notebooks committed clean, and docs whose links resolve."""
-import ast
-import graphlib
+"""The house: notebooks committed clean, and docs whose links resolve (the imports: test_architecture.py)."""
 import json
 import re
 import shutil
@@ -11,50 +9,7 @@ import pytest
 
 from conftest import ROOT
 
-PACKAGE = ROOT / "src" / "caevpr"
 DOCS = [ROOT / "README.md", *sorted((ROOT / "docs").rglob("*.md"))]
-
-
-def import_graph(package: Path = PACKAGE) -> dict[str, set[str]]:
-    """module -> the caevpr modules it imports, anywhere in its file (top level or inside a function)."""
-    graph = {}
-    for f in package.rglob("*.py"):
-        parts = f.relative_to(package).with_suffix("").parts
-        here = list(parts[:-1])  # the importing module's package
-        deps = set()
-        for node in ast.walk(ast.parse(f.read_text())):
-            if isinstance(node, ast.ImportFrom) and node.level:
-                base = here[:len(here) - (node.level - 1)]
-                if node.module:
-                    deps.add(".".join([*base, node.module]))
-                else:
-                    deps |= {".".join([*base, a.name]) for a in node.names}
-            elif isinstance(node, ast.Import):
-                deps |= {a.name[len("caevpr."):] for a in node.names if a.name.startswith("caevpr.")}
-        graph[".".join(p for p in parts if p != "__init__")] = deps - {""}
-    return graph
-
-
-def test_the_modules_import_each_other_without_circles():
-    graph = import_graph()
-    assert {"methods", "evaluate", "baselines", "metrics", "retrieval"} <= set(graph)
-    try:
-        order = list(graphlib.TopologicalSorter(graph).static_order())
-    except graphlib.CycleError as e:
-        pytest.fail(f"import circle: {' -> '.join(e.args[1])}")
-    # the method registry sits below the stages that use it; the histogram type with the code that fills it
-    assert order.index("methods") < order.index("baselines") < order.index("evaluate")
-    assert "metrics" not in graph["retrieval"]
-
-
-def test_the_import_check_finds_a_circle(tmp_path):
-    """A circle closed by an import inside a function (as evaluate <-> baselines was) is found."""
-    (tmp_path / "a.py").write_text("from .b import f\n")
-    (tmp_path / "b.py").write_text("def f():\n    from . import a\n")
-    graph = import_graph(tmp_path)
-    assert graph == {"a": {"b"}, "b": {"a"}}
-    with pytest.raises(graphlib.CycleError):
-        list(graphlib.TopologicalSorter(graph).static_order())
 
 
 NOTEBOOKS = sorted((ROOT / "notebooks").glob("*.ipynb"))
@@ -70,7 +25,7 @@ def test_stage_notebooks_are_committed_clean_and_start_at_the_repository_root(pa
     assert nb["metadata"]["kernelspec"]["name"] == "caevpr"
     assert "parameters" in code[0]["metadata"].get("tags", [])
     first = "".join(code[1]["source"])
-    assert first.startswith("from caevpr import notebook\nnotebook.setup()"), "the first cell after the parameters"
+    assert first.startswith("from caevpr.run import notebook\nnotebook.setup()"), "the first cell after the parameters"
 
 
 LINK = re.compile(r"!?\[[^\]]*\]\(([^)\s]+)(?:\s+\"[^\"]*\")?\)")
@@ -109,12 +64,12 @@ def test_every_link_and_named_path_of_the_docs_exists(doc):
 
 
 def test_the_link_check_catches_a_broken_link_and_a_missing_script():
-    text = "see [the docs](docs/nowhere.md), `bench/nothing.py` and [ok](https://example.org) `src/caevpr/cae.py`"
+    text = "see [the docs](docs/nowhere.md), `bench/nothing.py` and [ok](https://example.org) `src/caevpr/models/cae.py`"
     found = list(_named_paths(text))
     assert anchors(ROOT / "docs/benchmarks.md") >= {"memory", "retrieval-with-fast-path-maps", "the-papers-configuration-in-miniature"}
     assert ("link", "docs/nowhere.md") in found and ("path", "bench/nothing.py") in found
-    assert ("path", "src/caevpr/cae.py") in found and not any("example.org" in t for _, t in found)
-    assert not (ROOT / "bench/nothing.py").exists() and (ROOT / "src/caevpr/cae.py").exists()
+    assert ("path", "src/caevpr/models/cae.py") in found and not any("example.org" in t for _, t in found)
+    assert not (ROOT / "bench/nothing.py").exists() and (ROOT / "src/caevpr/models/cae.py").exists()
 
 
 def test_the_readme_is_a_front_door():

@@ -1,4 +1,4 @@
-"""caevpr.longrun: a long run's checkpoints go into the repository and come back into a fresh worktree."""
+"""caevpr longrun: a long run's checkpoints go into the repository and come back into a fresh worktree."""
 import subprocess
 from pathlib import Path
 
@@ -7,7 +7,7 @@ import pytest
 import torch
 import yaml
 
-from caevpr import longrun
+from caevpr.run import longrun
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -106,7 +106,7 @@ def test_start_moves_worktree_to_head_and_keeps_its_lock(repo):
 
 
 def test_start_clears_the_default_runs_reports_but_not_its_own(repo):
-    """The committed reports (the default run's) leave the worktree, so that `caevpr.publish` sees only the
+    """The committed reports (the default run's) leave the worktree, so that `caevpr publish` sees only the
     run's outputs; what the run wrote there, committed path or not, survives a start at the same or a new HEAD."""
     root, run = repo
     (root / "reports" / "metrics").mkdir(parents=True)
@@ -149,7 +149,7 @@ def test_bad_run_files_are_named(repo, capsys):
 def test_each_committed_long_run_makes_valid_params(run, tmp_path, monkeypatch):
     """runs/<name>/run.yaml over its configuration gives a params.yaml that params.load accepts, with the keys
     it sets (a key the configuration lacks, or a value params.py rejects, fails here rather than hours later)."""
-    from caevpr import params
+    from caevpr.stages import params
 
     spec = yaml.safe_load((ROOT / "runs" / run / "run.yaml").read_text())
     (tmp_path / "params.yaml").write_text(longrun.params_of(ROOT / "runs" / run, ROOT))

@@ -2,8 +2,8 @@
 import numpy as np
 import pytest
 
-from caevpr import metrics as M
-from caevpr import retrieval as R
+from caevpr.retrieval import metrics as M
+from caevpr.retrieval import search as R
 
 
 def _nn(index, similarity):
@@ -67,8 +67,8 @@ def test_recall_beyond_a_database_smaller_than_n_counts_the_whole_database():
     then the share found anywhere in it; without the database size, too few neighbours is still an error."""
     import pytest as _pytest
 
-    from caevpr.metrics import recall_at_n
-    from caevpr.retrieval import Neighbours
+    from caevpr.retrieval.metrics import recall_at_n
+    from caevpr.retrieval.search import Neighbours
 
     nn = Neighbours(np.array([[0, 1, 2], [2, 1, 0]]), np.zeros((2, 3), np.float32))
     positives = [np.array([2]), np.array([5])]  # the second query's match is not among the 3 images

@@ -3,10 +3,10 @@ import numpy as np
 import pytest
 import torch
 
-from caevpr import params
-from caevpr.backbones import WeightsError
-from caevpr.methods import listed
-from caevpr.netvlad import NetVLAD, load_netvlad
+from caevpr.stages import params
+from caevpr.models.backbones import WeightsError
+from caevpr.stages.methods import listed
+from caevpr.models.netvlad import NetVLAD, load_netvlad
 from conftest import ROOT
 
 

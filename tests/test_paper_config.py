@@ -24,12 +24,17 @@ import torch
 import torchvision
 import yaml
 
-from caevpr import backbones as B
-from caevpr import datasets, demo, params, plots, split
-from caevpr.images import read_image
-from caevpr.robotcar import AUTHORS_CSV, IMAGE_DIR
+from caevpr.models import backbones as B
+from caevpr.datasets import registry
+from caevpr.datasets import town
+from caevpr.stages import params
+from caevpr.report import figures
+from caevpr.datasets import split
+from caevpr.datasets.images import read_image
+from caevpr.datasets.robotcar import AUTHORS_CSV, IMAGE_DIR
 from conftest import ROOT, copy_repo, dvc, shared, smooth_rgb
 from test_alexnet_weights import write_simplenn
+from caevpr.report import output
 
 pytestmark = [pytest.mark.pipeline, pytest.mark.real_data]
 
@@ -54,10 +59,10 @@ def make_world(root: Path, nordland: Path | None) -> Path:
     """Every dataset of the paper's configuration under `root`, in its layout, and the NetVLAD checkpoint.
     `nordland`: the real frames to link in place; None writes smooth random frames of their size and names
     instead (bench/miniature.py, which times this miniature where ../shared is not beside the repository)."""
-    town = params.DemoParams(seed=7, blocks=5, block_m=60.0, street_m=14.0, route_m=600.0, frame_m=10.0,
+    spec = params.DemoParams(seed=7, blocks=5, block_m=60.0, street_m=14.0, route_m=600.0, frame_m=10.0,
                              width=96, height=72, gps_noise_m=1.5,
                              traversals=[{"name": n, "condition": LOOK[c]} for n, c in RUNS.items()])
-    demo.generate(town, root / "robotcar")
+    town.generate(spec, root / "robotcar")
     _authors_layout(root / "robotcar", root / "robotcar_authors")
     rng = np.random.default_rng(5)
     for season in ("summer", "winter"):
@@ -97,7 +102,7 @@ def _authors_layout(sdk: Path, out: Path) -> None:
     """The same runs as the authors distribute them: RGB JPEGs and pr_dataset.csv with their regions (1 test,
     2 train, 3 val; made here by this project's own split, buffer images left out)."""
     data = params.DataParams(kind="robotcar_sdk", root=str(sdk), traversals=[{"name": n, "condition": c} for n, c in RUNS.items()])
-    travs = datasets.open_dataset(data, check_images=False).traversals
+    travs = registry.open_dataset(data, check_images=False).traversals
     regions = split.assign_regions_by_position(travs, travs[0], params.Shares(train=0.7, val=0.1, test=0.2), 30.0)
     code = {"test": 1, "train": 2, "val": 3}
     for t in travs:
@@ -128,7 +133,7 @@ def _miniature(world: Path, kind: str = "robotcar_sdk", robotcar: str = "robotca
 @pytest.fixture(scope="module")
 def repo(world, scratch):
     repo = copy_repo(scratch("repo"), _miniature(world), "configs/paper.yaml")
-    check = subprocess.run([sys.executable, "-m", "caevpr.config", "params.yaml", "--check"], cwd=repo,
+    check = subprocess.run([sys.executable, "-m", "caevpr", "config", "params.yaml", "--check"], cwd=repo,
                            capture_output=True, text=True)
     assert check.returncode == 0 and "every dataset and weights file is in place" in check.stdout, check.stderr
     log = dvc(repo, "repro", "report")  # every stage but the demo town, which this configuration does not read
@@ -190,10 +195,10 @@ def test_paper_vs_run_has_a_run_value_in_every_cell(repo):
 def test_figures_exist_and_name_the_datasets_they_show(repo):
     every = ("robotcar (urban)", "nordland (train journey)", "uacampus (campus)")
     for name in ("fig4_route_split", "fig5_ap_vs_dimension", "fig6_distance_distributions", "fig7_precision_recall"):
-        title = plots.figure_title(repo / f"reports/figures/{name}.png")
+        title = output.figure_title(repo / f"reports/figures/{name}.png")
         assert all(d in title for d in every), (name, title)
         assert (repo / f"reports/figures/{name}.pdf").stat().st_size > 10_000
-    title = plots.figure_title(repo / "reports/figures/fig1_examples.jpg")
+    title = output.figure_title(repo / "reports/figures/fig1_examples.jpg")
     assert "dbNight vs. qSnow" in title and "robotcar (urban)" in title, title
     assert "figures/fig1_examples.jpg" in (repo / "reports/index.html").read_text()
 

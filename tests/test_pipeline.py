@@ -11,8 +11,8 @@ import pytest
 import torch
 import yaml
 
-from caevpr import train as T
-from caevpr.config import remove_strays, strays
+from caevpr.store import checkpoints as T
+from caevpr.stages.configuration import remove_strays, strays
 from conftest import copy_repo, dvc
 
 pytestmark = pytest.mark.pipeline
@@ -168,7 +168,11 @@ def test_caevpr_describe_gives_the_evaluations_descriptors_and_match_its_recall(
     import h5py
     import numpy as np
 
-    from caevpr import evaluate, features, methods, params, split
+    from caevpr.stages import descriptors
+    from caevpr.store import features
+    from caevpr.stages import methods
+    from caevpr.stages import params
+    from caevpr.datasets import split
 
     P = params.load(repo / "params.yaml")
     s = split.load(repo / "data/split")
@@ -182,10 +186,10 @@ def test_caevpr_describe_gives_the_evaluations_descriptors_and_match_its_recall(
         out = run("describe", "--model", f"data/models/{CONFIG}", str(lists[role]), "--out", str(tmp_path / f"{role}.{ext}"))
         assert out.returncode == 0, out.stderr
     cae = next(m for m in methods.listed(P)[0] if m.kind == "cae" and m.config == CONFIG)
-    ctx, _ = evaluate.load_context(P, [cae], repo / "data/features", repo / "data/baselines", repo / "data/models",
+    ctx, _ = descriptors.load_context(P, [cae], repo / "data/features", repo / "data/baselines", repo / "data/models",
                                    features.store_names(s))
     for role, trav in (("database", pair.database), ("queries", pair.query)):
-        want = evaluate.descriptors(cae, ctx, trav).values
+        want = descriptors.descriptors(cae, ctx, trav).values
         got = np.load(tmp_path / f"{role}.npy")
         assert got.shape == want.shape and np.abs(got - want).max() < 1e-5, role
     names = (tmp_path / "queries.txt").read_text().splitlines()  # the image list describe wrote beside queries.npy
@@ -286,7 +290,7 @@ def test_train_processes_2_makes_the_stage_train_under_torchrun(repo):
 
 def test_restore_puts_the_committed_default_run_back_after_another_configuration_ran(repo):
     """Issue 45: another configuration's `dvc repro` rewrites params.yaml, dvc.lock, reports/ and data/;
-    `python -m caevpr.config --restore` gives back the committed run, files and data alike."""
+    `caevpr config --restore` gives back the committed run, files and data alike."""
     git = ["git", "-c", "user.name=test", "-c", "user.email=test@example.com"]
     dvc(repo, "repro")  # the run as the tests before left it, committed as the default run, once the
     if remove_strays(repo):  # CAEs the experiment before trained (outputs of no stage now) are gone, as in a
@@ -306,7 +310,7 @@ def test_restore_puts_the_committed_default_run_back_after_another_configuration
     changed = subprocess.run(["git", "status", "--porcelain"], cwd=repo, capture_output=True, text=True).stdout
     assert "params.yaml" in changed and "dvc.lock" in changed and "reports/" in changed
     assert weights.read_bytes() != committed
-    out = subprocess.run([sys.executable, "-m", "caevpr.config", "--restore"], cwd=repo, capture_output=True, text=True)
+    out = subprocess.run([sys.executable, "-m", "caevpr", "config", "--restore"], cwd=repo, capture_output=True, text=True)
     assert out.returncode == 0, out.stderr
     assert subprocess.run(["git", "status", "--porcelain"], cwd=repo, capture_output=True, text=True).stdout == ""
     assert weights.read_bytes() == committed

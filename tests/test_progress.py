@@ -3,7 +3,7 @@ import io
 
 import pytest
 
-from caevpr import progress
+from caevpr.run import progress
 
 
 class Clock:

@@ -1,4 +1,4 @@
-"""caevpr.publish on the committed default run: what it copies, the README's provenance, and the runs it refuses."""
+"""caevpr publish on the committed default run: what it copies, the README's provenance, and the runs it refuses."""
 from __future__ import annotations
 
 import hashlib
@@ -13,9 +13,10 @@ import numpy as np
 import pytest
 import yaml
 
-from caevpr import cli, modelcard
-from caevpr import describe as D
-from caevpr.publish import PublishError, main, publish
+from caevpr.cli import commands
+from caevpr.release import modelcard
+from caevpr.release import describer as D
+from caevpr.release.publish import PublishError, main, publish
 from conftest import smooth_rgb, tiny_model
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -150,7 +151,7 @@ def test_each_model_is_published_as_a_folder_that_caevpr_takes_as_it_is(run, tmp
         assert (a * b).sum(1).min() >= 0.9999
         # caevpr info shows the run's test metrics of this model, from the folder alone
         capsys.readouterr()  # the describe bars above (on stdout where a kernel's modules are loaded, as after test_pipeline)
-        assert cli.main(["info", "--model", str(published), "--eval", str(tmp_path / "nowhere")]) == 0
+        assert commands.main(["info", "--model", str(published), "--eval", str(tmp_path / "nowhere")]) == 0
         shown = json.loads(capsys.readouterr().out)
         saved = json.loads((run / "reports/eval/night__snow/metrics.json").read_text())["methods"][modelcard.read(source).method]
         assert shown["test"]["dbNight vs. qSnow"]["R@1"] == round(saved["R@1"], 4)

@@ -5,7 +5,7 @@ are rounded to float16: within one query of 200), and `caevpr export`'s ONNX gra
 descriptors under ONNX Runtime (cosine >= 0.9999 per image, the same nearest database image).
 
 The real ImageNet AlexNet (../shared/weights) and the images (../shared/data) are read in place; the model
-folder is the committed one, as `python -m caevpr.publish` wrote it."""
+folder is the committed one, as `caevpr publish` wrote it."""
 from __future__ import annotations
 
 import json
@@ -17,9 +17,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from caevpr import describe as D
-from caevpr import modelcard
-from caevpr.export import INPUT, OUTPUT, prepare, session
+from caevpr.release import compact
+from caevpr.release import descriptor_files
+from caevpr.release import modelcard
+from caevpr.release.onnx import INPUT, OUTPUT, prepare, session
 from conftest import ROOT, shared, shared_weights
 
 pytestmark = pytest.mark.real_data
@@ -31,7 +32,7 @@ TRAVERSALS = ("day_right", "night_right")
 
 def caevpr(*args) -> subprocess.CompletedProcess:
     """The command a user types, from the repository's root (the card names the weights as ../shared/...)."""
-    out = subprocess.run([sys.executable, "-m", "caevpr.cli", *map(str, args)], cwd=ROOT, capture_output=True, text=True)
+    out = subprocess.run([sys.executable, "-m", "caevpr", *map(str, args)], cwd=ROOT, capture_output=True, text=True)
     assert out.returncode == 0, out.stderr[-3000:]
     return out
 
@@ -55,12 +56,12 @@ def test_the_published_model_folder_is_compact_and_complete():
     card = modelcard.read(MODEL)
     assert (card.backbone, card.d1, card.d2, card.d3, card.variant, card.seed, card.dim) == \
         ("alexnet_caffenet", 128, 128, 128, "c1", 43, 4096)
-    assert sorted(p.name for p in MODEL.iterdir()) == sorted([modelcard.CARD, D.COMPACT, D.TEST_METRICS])
-    assert (MODEL / D.COMPACT).stat().st_size < 5e6  # float16 weights, no optimiser state
+    assert sorted(p.name for p in MODEL.iterdir()) == sorted([modelcard.CARD, compact.COMPACT, compact.TEST_METRICS])
+    assert (MODEL / compact.COMPACT).stat().st_size < 5e6  # float16 weights, no optimiser state
 
 
 def test_describe_and_match_give_the_published_recall_on_gardens_point(described, gardens_point):
-    published = json.loads((MODEL / D.TEST_METRICS).read_text())[LABEL]["R@1"]
+    published = json.loads((MODEL / compact.TEST_METRICS).read_text())[LABEL]["R@1"]
     out = caevpr("match", "--database", described["day_right"], "--queries", described["night_right"],
                  "--truth", gardens_point / "ground_truth_vprbench.npy")
     found = re.search(r"\(200 queries\): R@1 ([0-9.]+)", out.stderr)
@@ -75,9 +76,9 @@ def test_the_onnx_export_gives_the_same_descriptors_and_matches(described, garde
     card, ort = modelcard.read(MODEL), session(graph)
     onnx, torch_path = {}, {}
     for t in TRAVERSALS:
-        torch_path[t] = D.load(described[t]).vectors
+        torch_path[t] = descriptor_files.load(described[t]).vectors
         images = sorted((gardens_point / t).glob("*.jpg"))
-        assert [p.name for p in images] == D.load(described[t]).names  # the same images, in the same order
+        assert [p.name for p in images] == descriptor_files.load(described[t]).names  # the same images, in the same order
         onnx[t] = np.concatenate([ort.run([OUTPUT], {INPUT: prepare(images[i:i + 25], card)})[0]
                                   for i in range(0, len(images), 25)])
         cosine = (onnx[t] * torch_path[t]).sum(1)

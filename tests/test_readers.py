@@ -10,11 +10,14 @@ import pytest
 import scipy.io
 import yaml
 
-from caevpr import config, datasets, params, split
-from caevpr.data import DatasetError
-from caevpr.features import _Images
-from caevpr.images import read_image
-from caevpr.robotcar import AUTHORS_CSV, IMAGE_DIR
+from caevpr.stages import configuration
+from caevpr.datasets import registry
+from caevpr.stages import params
+from caevpr.datasets import split
+from caevpr.datasets.traversal import DatasetError
+from caevpr.store.extract import BackboneInputs
+from caevpr.datasets.images import read_image
+from caevpr.datasets.robotcar import AUTHORS_CSV, IMAGE_DIR
 
 from conftest import ROOT, shared, smooth_rgb
 
@@ -58,7 +61,7 @@ def test_authors_layout_gives_the_split_its_regions(tmp_path):
     types = [2, 2, 2, 2, 3, 3, 1, 1, 1, 1]
     _authors_run(tmp_path, "db", types, seed=1)
     _authors_run(tmp_path, "q", types, seed=2)
-    ds = datasets.open_dataset(_data("robotcar_authors", tmp_path, [{"name": "db", "condition": "night"}, {"name": "q", "condition": "snow"}]))
+    ds = registry.open_dataset(_data("robotcar_authors", tmp_path, [{"name": "db", "condition": "night"}, {"name": "q", "condition": "snow"}]))
     s = split.split_dataset(ds, _split_params())
     assert s.how == "given by the dataset"
     assert list(s.regions["q"]) == ["train"] * 4 + ["val"] * 2 + ["test"] * 4
@@ -72,14 +75,14 @@ def test_authors_layout_errors_name_the_file(tmp_path):
     spec = [{"name": "run", "condition": "x"}, {"name": "other", "condition": "y"}]
     (tmp_path / "run" / IMAGE_DIR / "1418131263000000.jpg").unlink()
     with pytest.raises(DatasetError, match=r"pr_dataset.csv: 1 of 3 rows have no image.*1418131263000000\.jpg"):
-        datasets.open_dataset(_data("robotcar_authors", tmp_path, spec))
+        registry.open_dataset(_data("robotcar_authors", tmp_path, spec))
     _authors_run(tmp_path / "b", "run", [2, 1, 7])
     with pytest.raises(DatasetError, match=r"dataset_type values \[7\]"):
-        datasets.read_one(_data("robotcar_authors", tmp_path / "b", spec), False, False, {}, "data")
+        registry.read_one(_data("robotcar_authors", tmp_path / "b", spec), False, False, {}, "data")
     table = _authors_run(tmp_path / "c", "run", [2, 1, 3])
     pd.concat([table, table.iloc[:1]]).to_csv(tmp_path / "c" / "run" / AUTHORS_CSV, index=False)
     with pytest.raises(DatasetError, match=r"duplicate timestamp"):
-        datasets.read_one(_data("robotcar_authors", tmp_path / "c", spec), False, False, {}, "data")
+        registry.read_one(_data("robotcar_authors", tmp_path / "c", spec), False, False, {}, "data")
 
 
 # ---------------------------------------------------------------- Nordland
@@ -93,7 +96,7 @@ def _seasons(root: Path, numbers, seasons=("summer", "winter"), name="images-{:0
 
 def test_nordland_season_folders_frames_and_window(tmp_path):
     _seasons(tmp_path, range(10, 410, 10))  # every 10th frame, as in nordland_trimmed
-    ds = datasets.open_dataset(_data("nordland", tmp_path, [{"name": "db", "condition": "summer", "folder": "summer"},
+    ds = registry.open_dataset(_data("nordland", tmp_path, [{"name": "db", "condition": "summer", "folder": "summer"},
                                                             {"name": "q", "condition": "winter", "folder": "winter"}]))
     db, q = ds.traversals
     assert list(db.frames) == list(range(40)) and list(q.frames) == list(range(40))  # numbers / common step 10
@@ -114,7 +117,7 @@ def test_grayscale_images_of_any_size_become_three_channels_at_the_input_size(tm
     assert cv2.imread(path, cv2.IMREAD_UNCHANGED).ndim == 2
     rgb = read_image(path)
     assert rgb.shape == (32, 64, 3) and (rgb[..., 0] == rgb[..., 2]).all()
-    _, x = _Images([path], "rgb", 240, 320)[0]
+    _, x = BackboneInputs([path], "rgb", 240, 320)[0]
     assert tuple(x.shape) == (3, 240, 320)
 
 
@@ -127,12 +130,12 @@ def test_nordland_reference_live_and_groundtruth_csv(tmp_path):
     pd.DataFrame({"Live": [f"live_{i:04d}.png" for i in shift], "Reference": [f"{j:04d}" for j in shift.values()]}).to_csv(
         tmp_path / "GroundTruth.csv", index=False)
     spec = [{"name": "db", "condition": "summer", "folder": "Reference"}, {"name": "q", "condition": "winter", "folder": "Live"}]
-    ds = datasets.open_dataset(_data("nordland", tmp_path, spec))
+    ds = registry.open_dataset(_data("nordland", tmp_path, spec))
     assert list(ds.traversals[1].frames) == [shift[i] for i in range(12)]
     rows = pd.read_csv(tmp_path / "GroundTruth.csv").iloc[:-2]
     rows.to_csv(tmp_path / "GroundTruth.csv", index=False)
     with pytest.raises(DatasetError, match=r"GroundTruth.csv: missing rows for 2 of 12 Live images \(first: live_0010.png\)"):
-        datasets.open_dataset(_data("nordland", tmp_path, spec))
+        registry.open_dataset(_data("nordland", tmp_path, spec))
 
 
 def test_nordland_vpr_datasets_downloader_layout(tmp_path):
@@ -140,7 +143,7 @@ def test_nordland_vpr_datasets_downloader_layout(tmp_path):
     for folder in ("database", "queries"):
         for n in range(6):
             _write(tmp_path / "images/test" / folder / f"@0@{n * 25 / 10.5:.1f}@@@@@{n}@@@@@@@@.jpg", _gray(rng))
-    ds = datasets.open_dataset(_data("nordland", tmp_path, [{"name": "db", "condition": "summer", "folder": "images/test/database"},
+    ds = registry.open_dataset(_data("nordland", tmp_path, [{"name": "db", "condition": "summer", "folder": "images/test/database"},
                                                             {"name": "q", "condition": "winter", "folder": "images/test/queries"}]))
     assert list(ds.traversals[0].frames) == list(range(6)) == list(ds.traversals[1].frames)
 
@@ -150,21 +153,21 @@ def test_nordland_bad_folders_are_named(tmp_path):
     _seasons(tmp_path, [1, 2, 3])
     (tmp_path / "winter" / "notes.txt").write_text("x")
     with pytest.raises(DatasetError, match=r"notes.txt: not an image file"):
-        datasets.open_dataset(_data("nordland", tmp_path, spec))
+        registry.open_dataset(_data("nordland", tmp_path, spec))
     (tmp_path / "winter" / "notes.txt").unlink()
     _write(tmp_path / "winter" / "frame-00002.png", _gray(np.random.default_rng(1)))
     with pytest.raises(DatasetError, match=r"winter: two images carry frame number 2"):
-        datasets.open_dataset(_data("nordland", tmp_path, spec))
+        registry.open_dataset(_data("nordland", tmp_path, spec))
     empty = tmp_path / "e"
     (empty / "summer").mkdir(parents=True)
     (empty / "winter").mkdir()
     with pytest.raises(DatasetError, match=r"summer: no images"):
-        datasets.open_dataset(_data("nordland", empty, spec))
+        registry.open_dataset(_data("nordland", empty, spec))
 
 
 def test_real_nordland_reads_as_distributed():
     root = shared("nordland_trimmed")
-    ds = datasets.open_dataset(_data("nordland", root, [{"name": "summer", "condition": "summer"}, {"name": "winter", "condition": "winter"}]),
+    ds = registry.open_dataset(_data("nordland", root, [{"name": "summer", "condition": "summer"}, {"name": "winter", "condition": "winter"}]),
                                check_images=False)
     summer, winter = ds.traversals
     assert len(summer) == len(winter) == 3576
@@ -188,7 +191,7 @@ def test_uacampus_gt_mat(tmp_path):
     gt[3, 4] = 1
     scipy.io.savemat(tmp_path / "gt.mat", {"gt": gt})
     spec = [{"name": "db", "condition": "night"}, {"name": "q", "condition": "day"}]
-    ds = datasets.open_dataset(_data("uacampus", tmp_path, spec), check_images=False)
+    ds = registry.open_dataset(_data("uacampus", tmp_path, spec), check_images=False)
     assert Path(ds.traversals[0].images[2]).name == "2.jpg"
     s = split.split_dataset(ds, _split_params())
     for p in s.pairs:
@@ -197,10 +200,10 @@ def test_uacampus_gt_mat(tmp_path):
     assert s.pair("db", "q", "test").criterion == "ground-truth matrix"
     scipy.io.savemat(tmp_path / "gt.mat", {"gt": np.eye(n + 1)})
     with pytest.raises(DatasetError, match=r"gt.mat: ground-truth matrix has shape \(8, 8\), expected \(7, 7\)"):
-        datasets.open_dataset(_data("uacampus", tmp_path, spec), check_images=False)
+        registry.open_dataset(_data("uacampus", tmp_path, spec), check_images=False)
     (tmp_path / "gt.mat").write_bytes(b"MATLAB 5.0 truncated")
     with pytest.raises(DatasetError, match=r"gt.mat: cannot be read"):
-        datasets.open_dataset(_data("uacampus", tmp_path, spec), check_images=False)
+        registry.open_dataset(_data("uacampus", tmp_path, spec), check_images=False)
 
 
 def test_utm_folders_positions_and_radius(tmp_path):
@@ -208,14 +211,14 @@ def test_utm_folders_positions_and_radius(tmp_path):
     for folder, seed in (("database", 1), ("queries", 2)):
         _folder(tmp_path / folder, [f"@{e:.2f}@4000000.00@30@U@@@@@@@@@@@.jpg" for e in east], seed)
     spec = [{"name": "db", "condition": "a", "folder": "database"}, {"name": "q", "condition": "b", "folder": "queries"}]
-    ds = datasets.open_dataset(_data("utm_folders", tmp_path, spec))
+    ds = registry.open_dataset(_data("utm_folders", tmp_path, spec))
     assert np.allclose(ds.traversals[1].positions[:, 0], east)
     s = split.split_dataset(ds, _split_params(radius_m=15.0, buffer_m=0.0))
     p = s.pair("db", "q", "test")
     assert all(len(pos) == 3 or len(pos) == 2 for pos in p.positives)  # +-10 m neighbours within 15 m
     (tmp_path / "queries" / "photo.jpg").write_bytes((tmp_path / "queries").iterdir().__next__().read_bytes())
     with pytest.raises(DatasetError, match=r"photo.jpg: file name does not carry @<utm_east>@<utm_north>@"):
-        datasets.open_dataset(_data("utm_folders", tmp_path, spec))
+        registry.open_dataset(_data("utm_folders", tmp_path, spec))
 
 
 def test_vpr_bench_ground_truth_new_npy(tmp_path):
@@ -226,12 +229,12 @@ def test_vpr_bench_ground_truth_new_npy(tmp_path):
         rows[i, 0], rows[i, 1] = i, [i, i + 1]
     np.save(tmp_path / "ground_truth_new.npy", rows, allow_pickle=True)
     spec = [{"name": "db", "condition": "a"}, {"name": "q", "condition": "b"}]
-    ds = datasets.open_dataset(_data("vpr_bench", tmp_path, spec), check_images=False)
+    ds = registry.open_dataset(_data("vpr_bench", tmp_path, spec), check_images=False)
     assert ds.ground_truth[0].matrix.sum() == 8 and ds.ground_truth[0].matrix[2, 3]
     rows[3, 1] = [9]
     np.save(tmp_path / "ground_truth_new.npy", rows, allow_pickle=True)
     with pytest.raises(DatasetError, match=r"ground_truth_new.npy: row \[3, \[9\]\] indexes outside"):
-        datasets.open_dataset(_data("vpr_bench", tmp_path, spec), check_images=False)
+        registry.open_dataset(_data("vpr_bench", tmp_path, spec), check_images=False)
 
 
 def test_evaluation_only_datasets_are_all_test_and_never_trained_on(tmp_path):
@@ -243,7 +246,7 @@ def test_evaluation_only_datasets_are_all_test_and_never_trained_on(tmp_path):
                  test_datasets=[params.TestDatasetParams(kind="uacampus", root=str(tmp_path / "campus"), environment="campus",
                                                          traversals=[params.TraversalParams(name="night", condition="night"),
                                                                      params.TraversalParams(name="day", condition="day")])])
-    ds = datasets.open_dataset(data)
+    ds = registry.open_dataset(data)
     assert ds.test_only == {"night", "day"}
     s = split.split_dataset(ds, _split_params(pairs=[params.PairParams(database="summer", query="winter"),
                                                      params.PairParams(database="night", query="day")]))
@@ -274,7 +277,7 @@ def test_gardens_point_is_read_by_place_index_as_an_evaluation_only_dataset(tmp_
     data = _data("nordland", tmp_path / "nordland", [{"name": "summer", "condition": "summer"}, {"name": "winter", "condition": "winter"}],
                  test_datasets=[params.TestDatasetParams(kind="gardens_point", root=str(tmp_path / "gp"), environment="campus",
                                                          traversals=[params.TraversalParams(**t) for t in GARDENS])])
-    ds = datasets.open_dataset(data)
+    ds = registry.open_dataset(data)
     assert ds.test_only == {"day_left", "day_right", "night_right"}
     assert list(ds.traversals[2].frames) == list(range(12)) and Path(ds.traversals[2].images[10]).name == "Image010.jpg"
     s = split.split_dataset(ds, _split_params(pairs=[params.PairParams(database="summer", query="winter"), *GARDENS_PAIRS]))
@@ -284,7 +287,7 @@ def test_gardens_point_is_read_by_place_index_as_an_evaluation_only_dataset(tmp_
     assert [q.name for q in s.pairs if q.region == "val"] == ["summer__winter"]  # only the split dataset validates
     (tmp_path / "gp/day_left/Image011.jpg").rename(tmp_path / "gp/day_left/frame11.jpg")
     with pytest.raises(DatasetError, match=r"day_left/frame11.jpg: not named ImageNNN.jpg"):
-        datasets.open_dataset(data)
+        registry.open_dataset(data)
 
 
 def test_gardens_point_frame_window_is_vpr_benchs_ground_truth():
@@ -294,7 +297,7 @@ def test_gardens_point_frame_window_is_vpr_benchs_ground_truth():
     data = _data("nordland", shared("nordland_trimmed"), [{"name": "summer", "condition": "summer"}, {"name": "winter", "condition": "winter"}],
                  test_datasets=[params.TestDatasetParams(kind="gardens_point", root=str(root), environment="campus",
                                                          traversals=[params.TraversalParams(**t) for t in GARDENS])])
-    ds = datasets.open_dataset(data, check_images=False)
+    ds = registry.open_dataset(data, check_images=False)
     assert [len(t) for t in ds.traversals[2:]] == [200, 200, 200]
     s = split.split_dataset(ds, _split_params(pairs=GARDENS_PAIRS))
     vpr_bench = np.load(root / "ground_truth_vprbench.npy", allow_pickle=True)
@@ -313,14 +316,14 @@ def test_paper_config_lists_everything_missing_up_front(tmp_path, capsys):
         d["root"] = str(tmp_path / Path(d["root"]).name)
     (tmp_path / "paper.yaml").write_text(yaml.safe_dump(raw))
     target = tmp_path / "params.yaml"
-    assert config.main([str(tmp_path / "paper.yaml"), "--to", str(target)]) == 1
+    assert configuration.main([str(tmp_path / "paper.yaml"), "--to", str(target)]) == 1
     err = capsys.readouterr().err
     assert "nothing was changed" in err and not target.exists()
     assert f"dataset root {tmp_path / 'robotcar'} not found" in err
     assert "data.test_datasets[0] (nordland)" in err and "data.test_datasets[1] (uacampus)" in err
     assert "evaluate.netvlad" in err
     (tmp_path / "robotcar").mkdir()
-    assert config.main([str(tmp_path / "paper.yaml"), "--check"]) == 1
+    assert configuration.main([str(tmp_path / "paper.yaml"), "--check"]) == 1
     err = capsys.readouterr().err
     assert "2014-12-09-13-21-02/gps/ins.csv not found" in err  # looks inside the root for every run
 
@@ -332,10 +335,10 @@ def test_ready_configs_are_valid_params(name):
 
 
 def test_corrupt_image_is_named(tmp_path):
-    from caevpr.images import UnreadableImageError
+    from caevpr.datasets.images import UnreadableImageError
 
     _seasons(tmp_path, [1, 2, 3])
     (tmp_path / "winter" / "images-00002.png").write_bytes(b"this is not a PNG file at all" * 10)
     with pytest.raises(UnreadableImageError, match=r"winter/images-00002.png: unreadable image"):
-        datasets.open_dataset(_data("nordland", tmp_path, [{"name": "summer", "condition": "summer"},
+        registry.open_dataset(_data("nordland", tmp_path, [{"name": "summer", "condition": "summer"},
                                                            {"name": "winter", "condition": "winter"}]))

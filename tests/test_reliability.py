@@ -97,7 +97,7 @@ def test_an_evaluation_killed_at_a_random_point_publishes_nothing_and_reruns_the
     out = repo / "reports/eval" / PAIR
     complete = {p.relative_to(out): p.read_bytes() for p in out.rglob("*") if p.is_file()}
     env = dict(os.environ, PATH=f"{Path(sys.executable).parent}{os.pathsep}{os.environ['PATH']}")
-    cmd = [sys.executable, "-m", "caevpr.notebook", "notebooks/05_evaluate.ipynb", "--suffix", f"_{PAIR}",
+    cmd = [sys.executable, "-m", "caevpr.run.notebook", "notebooks/05_evaluate.ipynb", "--suffix", f"_{PAIR}",
            "-p", "database", "summer", "-p", "query", "winter"]
     for delay in (random.Random(1).uniform(2.0, 8.0), 0.5):
         proc = subprocess.Popen(cmd, cwd=repo, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
@@ -114,7 +114,7 @@ def test_an_evaluation_killed_at_a_random_point_publishes_nothing_and_reruns_the
 
 
 def test_a_stage_notebook_stopped_by_a_full_disk_ends_with_its_one_line(tmp_path):
-    """caevpr.notebook prints a DiskFull raised in a stage notebook as one line (no cell traceback), exits 1
+    """caevpr.run.notebook prints a DiskFull raised in a stage notebook as one line (no cell traceback), exits 1
     and publishes no rendered report."""
     import nbformat
 
@@ -122,13 +122,13 @@ def test_a_stage_notebook_stopped_by_a_full_disk_ends_with_its_one_line(tmp_path
     nb.cells = [nbformat.v4.new_code_cell("x = 1", metadata={"tags": ["parameters"]}),
                 # as every stage notebook starts (it also quiets the kernel's shutdown interrupt, which a loaded
                 # machine can otherwise log on stderr: "[IPKernelApp] ERROR | KeyboardInterrupt caught in kernel")
-                nbformat.v4.new_code_cell("from caevpr.notebook import setup\nsetup()"),
-                nbformat.v4.new_code_cell("from caevpr.io import DiskFull\n"
+                nbformat.v4.new_code_cell("from caevpr.run.notebook import setup\nsetup()"),
+                nbformat.v4.new_code_cell("from caevpr.run.atomic import DiskFull\n"
                                           "raise DiskFull('data/models/x: disk full: writing state.pt needed 24.5 MB, 0 B free there.')")]
     nbformat.write(nb, tmp_path / "stage.ipynb")
     (tmp_path / "dvc.yaml").write_text("stages: {}\n")  # setup() works from the repository root
     env = dict(os.environ, PATH=f"{Path(sys.executable).parent}{os.pathsep}{os.environ['PATH']}")
-    out = subprocess.run([sys.executable, "-m", "caevpr.notebook", "stage.ipynb", "--out-dir", "reports"], cwd=tmp_path,
+    out = subprocess.run([sys.executable, "-m", "caevpr.run.notebook", "stage.ipynb", "--out-dir", "reports"], cwd=tmp_path,
                          env=env, capture_output=True, text=True)
     assert out.returncode == 1, out.stderr
     assert out.stderr.strip().splitlines() == [

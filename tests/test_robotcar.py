@@ -2,10 +2,12 @@
 import numpy as np
 import pytest
 
-from caevpr import datasets, params, robotcar
-from caevpr.data import DatasetError
-from caevpr.images import UnreadableImageError, read_image
-from caevpr.robotcar import IMAGE_DIR, INS_FILE
+from caevpr.datasets import registry
+from caevpr.stages import params
+from caevpr.datasets import robotcar
+from caevpr.datasets.traversal import DatasetError
+from caevpr.datasets.images import UnreadableImageError, read_image
+from caevpr.datasets.robotcar import IMAGE_DIR, INS_FILE
 from conftest import write_sdk_run
 
 
@@ -63,7 +65,7 @@ def _data_params(root, skip=False):
 
 def test_dataset_root_missing_names_path_and_parameter(tmp_path):
     with pytest.raises(DatasetError, match=r"does-not-exist.*data\.root"):
-        datasets.open_dataset(_data_params(tmp_path / "does-not-exist"))
+        registry.open_dataset(_data_params(tmp_path / "does-not-exist"))
 
 
 def test_unreadable_image_is_named_or_skipped_and_counted(tmp_path):
@@ -72,9 +74,9 @@ def test_unreadable_image_is_named_or_skipped_and_counted(tmp_path):
     victim = sorted((tmp_path / "b" / IMAGE_DIR).iterdir())[1]
     victim.write_bytes(victim.read_bytes()[:200])  # truncated PNG
     with pytest.raises(UnreadableImageError, match=victim.name) as err:
-        datasets.open_dataset(_data_params(tmp_path))
+        registry.open_dataset(_data_params(tmp_path))
     assert "skip_unreadable" in str(err.value)
-    ds = datasets.open_dataset(_data_params(tmp_path, skip=True))
+    ds = registry.open_dataset(_data_params(tmp_path, skip=True))
     assert list(ds.skipped) == [str(victim)]
     assert [len(t) for t in ds.traversals] == [4, 3]
     with pytest.raises(UnreadableImageError, match=victim.name):

@@ -3,9 +3,10 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from caevpr import params, split
-from caevpr.data import EvalPair, Traversal
-from caevpr.datasets import Dataset
+from caevpr.stages import params
+from caevpr.datasets import split
+from caevpr.datasets.traversal import EvalPair, Traversal
+from caevpr.datasets.registry import Dataset
 from conftest import shared
 
 RUNS = {
@@ -196,10 +197,10 @@ def test_route_map_draws_frame_indexed_traversals():
     with no line width draws nothing. Their test frames must colour the strip green."""
     import matplotlib
 
-    from caevpr import plots
+    from caevpr.report import figures
 
     t = Traversal("winter", "winter", tuple(f"w/{i}" for i in range(30)), frames=np.arange(30))
-    fig = plots.route_map(split.Split({"winter": t}, {"winter": np.full(30, "test", dtype=object)}, []))
+    fig = figures.route_map(split.Split({"winter": t}, {"winter": np.full(30, "test", dtype=object)}, []))
     fig.canvas.draw()
     rgb = np.asarray(fig.canvas.buffer_rgba())[..., :3].astype(int)
     green = np.array(matplotlib.colors.to_rgb("tab:green")) * 255

@@ -5,7 +5,8 @@ import pytest
 from scipy.stats import binomtest
 from sklearn.metrics import average_precision_score
 
-from caevpr import stats
+from caevpr.retrieval import stats
+from caevpr.report import pair_results
 
 
 def _saved(kind: str, backbone: str, label: str, group: str | None = None, seed: int | None = None, **numbers) -> dict:
@@ -78,7 +79,7 @@ def _pair_results(n: int = 80, seed: int = 5):
     precision), and validation results in which the 4-d PCA-whitening is the best of the PCA family."""
     import pandas as pd
 
-    from caevpr import report
+    from caevpr.report import tables
 
     rng = np.random.default_rng(seed)
     truth = rng.random(n)
@@ -96,18 +97,18 @@ def _pair_results(n: int = 80, seed: int = 5):
         "pca b 8": _saved("pca", "b", "b PCA (8-d)", AP=0.95, dim=8)}}  # better, but not of the CAE's size
     retrievals = pd.DataFrame({"method": per_query["method"], "query": per_query["query"], "rank": 1, "database": "d",
                                "similarity": per_query["top1_similarity"], "correct": per_query["top1_correct"].astype(bool)})
-    r = report.PairResults("a__b", summary, pd.DataFrame(), pd.DataFrame(), retrievals, per_query)
+    r = pair_results.PairResults("a__b", summary, pd.DataFrame(), pd.DataFrame(), retrievals, per_query)
     validation = {"pair": "a__b", "queries": 40, "methods": {m: {"R@1": 0.5, "AP": ap} for m, ap in (
         ("cae b 4-4-4_c1_s43", 0.9), ("raw b", 0.3), ("pca_whiten b 4", 0.6), ("pca b 4", 0.5), ("pca b 8", 0.99))}}
     return r, decisions, truth, validation
 
 
 def test_the_reports_comparisons_read_the_saved_top1_decisions_on_the_pairs_blocks():
-    from caevpr import report
+    from caevpr.report import tables
 
     r, decisions, truth, validation = _pair_results()
     r.validation = validation
-    t = report.comparisons({"a__b": r})
+    t = tables.comparisons({"a__b": r})
     assert list(t["B"]) == ["b raw", "b PCA-whitened (4-d)"]
     assert t["compared"].iloc[1].startswith("PCA rival (b PCA-whitened (4-d): the highest validation AP (0.600)")
     raw = t.iloc[0]
@@ -120,26 +121,27 @@ def test_the_reports_comparisons_read_the_saved_top1_decisions_on_the_pairs_bloc
     assert (raw["AP diff low"], raw["AP diff high"]) == pytest.approx((c.ap_difference.low, c.ap_difference.high))
     # results saved without validation queries: no rival is chosen for them (never on the test queries)
     r.validation = None
-    assert list(report.comparisons({"a__b": r})["B"]) == ["b raw"]
+    assert list(tables.comparisons({"a__b": r})["B"]) == ["b raw"]
 
 
 def test_no_rival_or_best_moves_when_only_the_test_queries_change():
     """The PCA rival is the validation queries' choice: making another member the best on the test queries (its
     saved AP and every test decision) changes neither the rival nor the summary's rival line. (On the code before
     issue 43, which took the member with the highest test AP, the rival moved to the PCA (4-d) here.)"""
-    from caevpr import report, summary
+    from caevpr.report import tables
+    from caevpr.report import summary
 
     r, decisions, truth, validation = _pair_results()
     r.validation = validation  # set, not passed: the code before issue 43 ignored it
-    before = report.comparisons({"a__b": r})
+    before = tables.comparisons({"a__b": r})
     # the test queries now favour the plain PCA (4-d): perfect decisions and the highest saved test AP
     pq, ret = r.first_correct, r.retrievals
     pq.loc[pq["method"] == "pca b 4", ["rank", "top1_correct"]] = 1
     ret.loc[ret["method"] == "pca b 4", "correct"] = True
     r.summary["methods"]["pca b 4"]["AP"] = 0.99
-    after = report.comparisons({"a__b": r})
+    after = tables.comparisons({"a__b": r})
     assert list(after["B"]) == list(before["B"]) == ["b raw", "b PCA-whitened (4-d)"]
-    ranked = report.over_seeds({"a__b": r})
+    ranked = tables.over_seeds({"a__b": r})
     verdicts = pd.DataFrame({"verdict": ["holds"], "claim": ["c"]})
     line = summary.of_run(ranked, after, verdicts).pairs[0]
     assert line.pca.label == "b PCA-whitened (4-d), chosen on validation"
@@ -209,15 +211,15 @@ def test_a_mean_over_seeds_resamples_the_seeds_too():
 def test_paper_vs_run_says_whether_the_papers_value_lies_in_the_runs_interval():
     import pandas as pd
 
-    from caevpr import report
+    from caevpr.report import tables
 
     m = _saved("raw", "vgg16", "vgg16 raw (614400-d)", dim=614400)
     for k, (v, lo, hi) in {"AP": (0.75, 0.70, 0.80), "R@1": (0.60, 0.55, 0.65), "R@5": (0.8, 0.7, 0.9),
                            "R@10": (0.9, 0.85, 0.95)}.items():
         m.update({k: v, f"{k} low": lo, f"{k} high": hi})
-    r = report.PairResults("summer__winter", {"label": "dbSummer vs. qWinter", "methods": {"raw vgg16": m}},
+    r = pair_results.PairResults("summer__winter", {"label": "dbSummer vs. qWinter", "methods": {"raw vgg16": m}},
                            pd.DataFrame(), pd.DataFrame(), pd.DataFrame())
-    vs = report.paper_vs_run({"summer__winter": r}, {"summer__winter": "Nordland"}, {"vgg16": "imagenet"})
+    vs = tables.paper_vs_run({"summer__winter": r}, {"summer__winter": "Nordland"}, {"vgg16": "imagenet"})
     row = vs[(vs["method"] == "VGG16") & (vs["dataset"] == "Nordland")].set_index("metric")
     assert row.loc["R@1", "paper"] == 0.634 and row.loc["R@1", "paper inside the run's interval"]  # in [0.55, 0.65]
     assert row.loc["AP", "paper"] == 0.815 and not row.loc["AP", "paper inside the run's interval"]  # above 0.80
@@ -229,7 +231,8 @@ def test_the_headline_gives_the_cae_raw_map_and_pca_rival_with_ap_and_the_papers
     AlexNet conv5 beside the paper's AlexNet row, the PCA rival without one; the headline table says the same."""
     import pandas as pd
 
-    from caevpr import report, summary
+    from caevpr.report import tables
+    from caevpr.report import summary
 
     def saved(kind, label, group, dim, r1, ap):
         m = _saved(kind, "alexnet_caffenet", label, group=group, dim=dim, seed=43 if kind == "cae" else None)
@@ -240,9 +243,9 @@ def test_the_headline_gives_the_cae_raw_map_and_pca_rival_with_ap_and_the_papers
         "raw alexnet_caffenet": saved("raw", "alexnet_caffenet raw (272384-d)", "raw alexnet_caffenet", 272384, 0.40, 0.45),
         "pca_whiten alexnet_caffenet 4096": saved("pca_whiten", "alexnet_caffenet PCA-whitened (4096-d)", "pca_whiten alexnet_caffenet 4096", 4096, 0.50, 0.70),
     }
-    r = report.PairResults("summer__winter", {"label": "dbSummer vs. qWinter", "methods": methods},
+    r = pair_results.PairResults("summer__winter", {"label": "dbSummer vs. qWinter", "methods": methods},
                            pd.DataFrame(), pd.DataFrame(), pd.DataFrame())
-    ranked = report.over_seeds({"summer__winter": r})
+    ranked = tables.over_seeds({"summer__winter": r})
     comps = pd.DataFrame([{"Dataset": "dbSummer vs. qWinter", "A": "OursA 128-128-128 c1 (4096-d)", "B": b}
                           for b in ("alexnet_caffenet raw (272384-d)", "alexnet_caffenet PCA-whitened (4096-d)")])
     verdicts = pd.DataFrame({"verdict": ["holds"], "claim": ["c"]})
@@ -268,7 +271,7 @@ def _scores(rows):
 
 
 def _comparison(a, b, compared, r1, r1_p, ap, ap_p, low=None, seed=43, dataset="dbA vs. qB"):
-    """A row of report.comparisons: A against B, the paired bootstrap's R@1 and AP differences."""
+    """A row of tables.comparisons: A against B, the paired bootstrap's R@1 and AP differences."""
     low = ap - 0.05 if low is None else low
     return {"Dataset": dataset, "A": a, "seed": seed, "B": b, "compared": compared, "R@1(A) - R@1(B)": r1,
             "R@1 diff low": r1 - 0.05, "R@1 diff high": r1 + 0.05, "R@1 p": r1_p, "AP(A) - AP(B)": ap,
@@ -278,7 +281,7 @@ def _comparison(a, b, compared, r1, r1_p, ap, ap_p, low=None, seed=43, dataset="
 def test_the_claims_table_gives_each_claim_a_verdict_from_the_saved_results():
     import pandas as pd
 
-    from caevpr import claims
+    from caevpr.report import claims
 
     scores = _scores([
         ("a", "raw b", "b raw", 100, 0.40, 0.35, 0.30, 0.05, 0.10),
@@ -317,11 +320,12 @@ def test_the_claims_table_gives_each_claim_a_verdict_from_the_saved_results():
 
 
 def test_c1_against_c2_is_a_paired_test_on_the_ablation_pair():
-    """report.comparisons pairs the headline c1 CAE with the c2 one of the same d1, d2 and seed on the ablation
+    """tables.comparisons pairs the headline c1 CAE with the c2 one of the same d1, d2 and seed on the ablation
     pair only, and the 1024-d c1 CAE with the 4096-d one on every pair; the claim reads the paired R@1 test."""
     import pandas as pd
 
-    from caevpr import claims, report
+    from caevpr.report import claims
+    from caevpr.report import tables
 
     rng = np.random.default_rng(7)
     n = 120
@@ -333,14 +337,14 @@ def test_c1_against_c2_is_a_paired_test_on_the_ablation_pair():
                for m, d in zip(decisions, (4096, 1024, 8448, 8448))}
     per_query = pd.concat([pd.DataFrame({"method": m, "query": np.arange(n), "rank": c.astype(int), "top1_correct": c.astype(int),
                                          "top1_similarity": truth}) for m, c in decisions.items()])
-    results = {p: report.PairResults(p, {"label": p, "queries": n, "methods": methods}, pd.DataFrame(), pd.DataFrame(),
+    results = {p: pair_results.PairResults(p, {"label": p, "queries": n, "methods": methods}, pd.DataFrame(), pd.DataFrame(),
                                      pd.DataFrame(), per_query) for p in ("abl", "other")}
-    t = report.comparisons(results, ablation_pair="abl")
+    t = tables.comparisons(results, ablation_pair="abl")
     pairs = set(zip(t["Dataset"], t["A"], t["B"], t["compared"]))
     assert pairs == {("abl", "OursE 8-8-64 c1 (4096-d)", "OursE 8-8-12 c2 (8448-d)", "c1 against c2"),
                      ("abl", "OursE 8-8-16 c1 (1024-d)", "OursE 8-8-64 c1 (4096-d)", "1024-d against 4096-d"),
                      ("other", "OursE 8-8-16 c1 (1024-d)", "OursE 8-8-64 c1 (4096-d)", "1024-d against 4096-d")}
-    scores = report.over_seeds(results)
+    scores = tables.over_seeds(results)
     v = claims.check(scores, t).set_index("claim")
     assert v.loc["The c1 encoder beats c2 (Table 2)", "verdict"] == "holds"
     assert "abl seed 43: OursE 8-8-64 c1 (4096-d) against OursE 8-8-12 c2 (8448-d): R@1 +0.4" in v.loc["The c1 encoder beats c2 (Table 2)", "evidence"]
@@ -351,7 +355,8 @@ def test_the_claims_judge_the_paper_encoder_not_a_larger_c2_ablation():
     and distance claims are about the c1 one, and c1 against c2 is its own claim."""
     import pandas as pd
 
-    from caevpr import claims, methods
+    from caevpr.report import claims
+    from caevpr.stages import methods
 
     scores = _scores([
         ("a", "raw b", "b raw", 100, 0.40, 0.35, 0.30, 0.05, 0.10),
@@ -373,7 +378,8 @@ def test_a_mean_over_seeds_has_the_seeds_range_and_the_interval_of_the_mean():
     single seed's interval."""
     import pandas as pd
 
-    from caevpr import report, stats
+    from caevpr.report import tables
+    from caevpr.retrieval import stats
 
     rng = np.random.default_rng(3)
     n = 200
@@ -388,9 +394,9 @@ def test_a_mean_over_seeds_has_the_seeds_range_and_the_interval_of_the_mean():
         methods[name] = {**_saved("cae", "b", "OursE 4-4-4 c1 (4-d)", group="cae b 4-4-4_c1", seed=seed), "dim": 4, "R@1": float((r == 1).mean()),
                          "R@5": float((r > 0).mean()), "R@10": float((r > 0).mean()), "AP": float(stats.average_precision(r == 1, sim[seed])[0]),
                          "R@1 low": 0.0, "R@1 high": 1.0, "AP low": 0.0, "AP high": 1.0}
-    res = report.PairResults("a__b", {"label": "dbA vs. qB", "queries": n, "methods": methods}, pd.DataFrame(),
+    res = pair_results.PairResults("a__b", {"label": "dbA vs. qB", "queries": n, "methods": methods}, pd.DataFrame(),
                              pd.DataFrame(), pd.DataFrame(rows), pd.concat(fc))
-    row = report.over_seeds({"a__b": res}).iloc[0]
+    row = tables.over_seeds({"a__b": res}).iloc[0]
     assert row["method"] == "cae b 4-4-4_c1" and row["seeds"] == 2
     r1 = [(ranks[k] == 1).mean() for k in ranks]
     assert row["R@1"] == pytest.approx(np.mean(r1)) and (row["R@1 min"], row["R@1 max"]) == (min(r1), max(r1))
@@ -403,6 +409,6 @@ def test_a_mean_over_seeds_has_the_seeds_range_and_the_interval_of_the_mean():
     same = stats.seed_mean_ap_interval(np.stack([ranks[43] == 1] * 2), np.stack([sim[43]] * 2))
     assert same == stats.ap_interval(ranks[43] == 1, sim[43])
     res.summary["not available"] = {"netvlad vgg16": "needs a checkpoint"}
-    shown = report.table3({"a__b": res})[1]
+    shown = tables.table3({"a__b": res})[1]
     assert "(seeds " in shown["R@1"].iloc[0] and "seeds" in shown
     assert shown["seeds"].tolist() == ["2", "–"]  # the method that could not run: a dash, not "nan"

@@ -11,12 +11,16 @@ import numpy as np
 import pytest
 import torch
 
-from caevpr import features as F
-from caevpr import split as S
-from caevpr import train as T
-from caevpr.data import EvalPair, Traversal
-from caevpr.io import DiskFull, size
-from caevpr.params import TrainParams
+from caevpr.store import features as F
+from caevpr.datasets import split as S
+from caevpr.stages import train
+from caevpr.stages import params
+from caevpr.store import mapsets
+from caevpr.store import checkpoints
+from caevpr.models import cae
+from caevpr.datasets.traversal import EvalPair, Traversal
+from caevpr.run.atomic import DiskFull, size
+from caevpr.stages.params import TrainParams
 from conftest import ROOT
 
 SHAPE = (8, 16, 12)  # the smallest grid family the CAE takes: fast to train
@@ -60,24 +64,24 @@ def _params(**kw) -> TrainParams:
     return TrainParams(**{**base, **kw})
 
 
-CFG = T.TrainConfig("synthetic", 4, 4, 4)
+CFG = params.TrainConfig("synthetic", 4, 4, 4)
 
 
-def _run(root: Path, out: str, tp: TrainParams, corrupt: bool = False, progress=None) -> T.Result:
+def _run(root: Path, out: str, tp: TrainParams, corrupt: bool = False, progress=None) -> train.Result:
     split, stores = _world(root, corrupt) if not (root / "split").exists() else (S.load(root / "split"), {
         n: F.open_store(root / "features" / n) for n in ("day", "night")})
     val_pairs = [p for p in split.pairs if p.region == "val"]
-    return T.train(CFG, tp, T.region_set(split, stores, "train"), T.region_set(split, stores, "val"), val_pairs,
+    return train.train(CFG, tp, mapsets.region_set(split, stores, "train"), mapsets.region_set(split, stores, "val"), val_pairs,
                    stores, root / out, progress=progress)
 
 
 def _weights(folder: Path) -> dict:
-    return torch.load(folder / T.LAST, weights_only=True)["model"]
+    return torch.load(folder / checkpoints.LAST, weights_only=True)["model"]
 
 
 def test_training_reads_only_training_region_maps(tmp_path):
     split, stores = _world(tmp_path)
-    ts = T.region_set(split, stores, "train")
+    ts = mapsets.region_set(split, stores, "train")
     assert len(ts) == 48
     for s_idx, row in zip(ts.which, ts.rows):
         name = ts.stores[s_idx].path.name
@@ -94,7 +98,7 @@ def test_same_seed_same_data_gives_identical_weights_and_metrics(tmp_path):
     assert a.history["train_loss"].iloc[-1] < a.history["train_loss"].iloc[1]  # it learns
     assert list(a.history["epoch"]) == [0, 1, 2, 3, 4]
     assert a.history["val_r1"].notna().tolist() == [True, False, True, False, True]
-    assert (tmp_path / "a" / T.BEST).is_file() and a.summary["best_epoch"] in (2, 4)
+    assert (tmp_path / "a" / checkpoints.BEST).is_file() and a.summary["best_epoch"] in (2, 4)
 
 
 KILLED_RUN = """
@@ -116,8 +120,8 @@ def test_a_killed_run_resumes_and_ends_with_the_same_weights(tmp_path):
     script = KILLED_RUN.format(tests=str(ROOT / "tests"), root=str(tmp_path))
     proc = subprocess.run([sys.executable, "-c", script], cwd=ROOT, capture_output=True, text=True)
     assert proc.returncode == -signal.SIGKILL, proc.stderr
-    assert not (tmp_path / "killed" / T.LAST).exists()  # nothing final was published
-    state = torch.load(tmp_path / "killed" / T.STATE, weights_only=True)
+    assert not (tmp_path / "killed" / checkpoints.LAST).exists()  # nothing final was published
+    state = torch.load(tmp_path / "killed" / checkpoints.STATE, weights_only=True)
     assert state["epoch"] == 2
     resumed = _run(tmp_path, "killed", _params())
     for k, v in _weights(tmp_path / "whole").items():
@@ -139,16 +143,16 @@ def test_a_full_disk_at_a_checkpoint_stops_with_one_line_and_the_rerun_resumes(t
             raise OSError(errno.ENOSPC, "No space left on device")
         return real(obj, f, *args, **kwargs)
 
-    monkeypatch.setattr(T.torch, "save", full_at_epoch_3)
+    monkeypatch.setattr(train.torch, "save", full_at_epoch_3)
     with pytest.raises(DiskFull) as err:
         _run(tmp_path, "full", _params())
     folder = tmp_path / "full"
-    state = torch.load(folder / T.STATE, weights_only=True)
-    needed = T._tensor_bytes({"model": state["model"], "optimizer": state["optimizer"]})
-    assert str(err.value).startswith(f"{folder}: disk full: writing {T.STATE} needed {size(needed)}, ")
+    state = torch.load(folder / checkpoints.STATE, weights_only=True)
+    needed = checkpoints._tensor_bytes({"model": state["model"], "optimizer": state["optimizer"]})
+    assert str(err.value).startswith(f"{folder}: disk full: writing {checkpoints.STATE} needed {size(needed)}, ")
     assert "rerun: it resumes where it stopped" in str(err.value) and "\n" not in str(err.value)
-    assert state["epoch"] == 2 and not list(folder.glob(".*tmp*")) and not (folder / T.LAST).exists()
-    monkeypatch.setattr(T.torch, "save", real)
+    assert state["epoch"] == 2 and not list(folder.glob(".*tmp*")) and not (folder / checkpoints.LAST).exists()
+    monkeypatch.setattr(train.torch, "save", real)
     capsys.readouterr()
     resumed = _run(tmp_path, "full", _params())
     assert "after epoch 2 of 4" in capsys.readouterr().out
@@ -173,7 +177,7 @@ def test_other_settings_do_not_resume_a_checkpoint(tmp_path, capsys):
 
 
 def test_nan_loss_stops_naming_the_configuration_and_epoch(tmp_path):
-    with pytest.raises(T.TrainingDiverged, match=r"synthetic_4-4-4_c1_s43: training loss became nan at epoch 1"):
+    with pytest.raises(train.TrainingDiverged, match=r"synthetic_4-4-4_c1_s43: training loss became nan at epoch 1"):
         _run(tmp_path, "nan", _params(), corrupt=True)
 
 
@@ -192,18 +196,18 @@ def _with_jittered_copies(root: Path, split, stores: dict, k: int) -> dict:
 def test_jittered_copies_stay_out_of_the_plain_training_and_validation_sets(tmp_path):
     split, stores = _world(tmp_path)
     stores = _with_jittered_copies(tmp_path, split, stores, 2)
-    plain = T.region_set(split, stores, "train")
+    plain = mapsets.region_set(split, stores, "train")
     assert len(plain) == 48 and all(F.JITTER not in s.path.name for s in plain.stores)
-    assert len(T.region_set(split, stores, "val")) == 8
+    assert len(mapsets.region_set(split, stores, "val")) == 8
 
 
 def test_the_jitter_draw_shows_each_place_once_per_epoch_in_a_copy_drawn_anew_each_epoch(tmp_path):
-    """The authors' augmentation at a plain epoch's cost (train.JitterDraw): every training place once per epoch, in
+    """The authors' augmentation at a plain epoch's cost (mapsets.JitterDraw): every training place once per epoch, in
     one of the K cached copies; the copies differ from epoch to epoch, and the same seed draws the same ones."""
     split, stores = _world(tmp_path)
     stores = _with_jittered_copies(tmp_path, split, stores, 4)
-    draw = T.jitter_draw(split, stores)
-    plain = T.region_set(split, stores, "train")
+    draw = mapsets.jitter_draw(split, stores)
+    plain = mapsets.region_set(split, stores, "train")
     assert len(draw) == len(plain) == 48 and draw.shape == plain.shape
     base = plain.read(np.arange(48)).numpy()
     copies = []
@@ -216,7 +220,7 @@ def test_the_jitter_draw_shows_each_place_once_per_epoch_in_a_copy_drawn_anew_ea
         copies.append(copy)
     assert not np.array_equal(copies[0], copies[1]) and not np.array_equal(copies[1], copies[2])
     assert len(set(copies[0])) == 4  # 48 draws use every copy
-    again = T.jitter_draw(split, stores)
+    again = mapsets.jitter_draw(split, stores)
     assert all(np.array_equal(again.drawn(43, e), c - 1) for e, c in zip((1, 2, 3), copies))
     assert not np.array_equal(again.drawn(44, 1), copies[0] - 1)
     assert draw.fingerprint() == again.fingerprint() != plain.fingerprint()
@@ -225,12 +229,12 @@ def test_the_jitter_draw_shows_each_place_once_per_epoch_in_a_copy_drawn_anew_ea
 def test_a_recipe_with_jitter_trains_on_the_drawn_copies_and_resumes_to_the_same_weights(tmp_path):
     split, stores = _world(tmp_path)
     stores = _with_jittered_copies(tmp_path, split, stores, 2)
-    cfg = T.TrainConfig("synthetic", 4, 4, 4, recipe="authors")
-    assert cfg.name == "synthetic_4-4-4_c1_authors_s43" and "recipe" not in T.shape_of(CFG)
+    cfg = params.TrainConfig("synthetic", 4, 4, 4, recipe="authors")
+    assert cfg.name == "synthetic_4-4-4_c1_authors_s43" and "recipe" not in train.shape_of(CFG)
     val_pairs = [p for p in split.pairs if p.region == "val"]
 
     def run(out, epochs):
-        return T.train(cfg, _params(epochs=epochs), T.jitter_draw(split, stores), T.region_set(split, stores, "val"),
+        return train.train(cfg, _params(epochs=epochs), mapsets.jitter_draw(split, stores), mapsets.region_set(split, stores, "val"),
                        val_pairs, stores, tmp_path / out)
 
     whole = run("whole", 3)
@@ -238,7 +242,7 @@ def test_a_recipe_with_jitter_trains_on_the_drawn_copies_and_resumes_to_the_same
     run("pieces", 3)
     for k, v in _weights(tmp_path / "whole").items():
         assert torch.equal(v, _weights(tmp_path / "pieces")[k]), k
-    plain = T.train(cfg, _params(epochs=3), T.region_set(split, stores, "train"), T.region_set(split, stores, "val"),
+    plain = train.train(cfg, _params(epochs=3), mapsets.region_set(split, stores, "train"), mapsets.region_set(split, stores, "val"),
                     val_pairs, stores, tmp_path / "plain")
     assert whole.summary["train_loss"] != plain.summary["train_loss"]
 
@@ -251,8 +255,8 @@ def test_an_evaluation_only_traversal_adds_no_maps_and_does_not_stop_training_se
     split = S.Split({**split.traversals, "campus": extra}, {**split.regions, "campus": np.full(6, "test", dtype=object)},
                     split.pairs)
     stores["campus"] = _store(tmp_path / "features" / "campus", np.zeros((6, *SHAPE)), list(extra.images))
-    assert len(T.region_set(split, stores, "train")) == 48 and len(T.region_set(split, stores, "val")) == 8
-    assert len(T.region_set(split, stores, "test")) == 16 + 6
+    assert len(mapsets.region_set(split, stores, "train")) == 48 and len(mapsets.region_set(split, stores, "val")) == 8
+    assert len(mapsets.region_set(split, stores, "test")) == 16 + 6
 
 
 def test_a_traversal_in_no_pair_has_its_validation_maps_cached(tmp_path):
@@ -265,12 +269,12 @@ def test_a_traversal_in_no_pair_has_its_validation_maps_cached(tmp_path):
     used = split.used()
     assert set(used["night2"].images) == set(split.in_region("night2", "train").images) | set(split.in_region("night2", "val").images)
     stores = {n: _store(tmp_path / "used" / n, np.zeros((len(t), *SHAPE)), list(t.images)) for n, t in used.items()}
-    assert len(T.region_set(split, stores, "val")) == 3 * 4 and len(T.region_set(split, stores, "train")) == 3 * 24
+    assert len(mapsets.region_set(split, stores, "val")) == 3 * 4 and len(mapsets.region_set(split, stores, "train")) == 3 * 24
 
 
 def test_a_checkpoint_of_older_code_is_not_resumed(tmp_path, capsys, monkeypatch):
     _run(tmp_path, "run", _params(epochs=2))
-    monkeypatch.setattr(T, "CODE_VERSION", T.CODE_VERSION + 1)
+    monkeypatch.setattr(train, "CODE_VERSION", train.CODE_VERSION + 1)
     _run(tmp_path, "run", _params(epochs=2))
     assert "training from scratch" in capsys.readouterr().out
 
@@ -278,23 +282,23 @@ def test_a_checkpoint_of_older_code_is_not_resumed(tmp_path, capsys, monkeypatch
 def test_training_uses_bf16_only_where_the_hardware_has_it(monkeypatch):
     """On a CPU without native bf16, bf16 autocast is emulated (3x slower than fp32): train.fast then means fp32."""
     cpu, cuda = torch.device("cpu"), torch.device("cuda")
-    monkeypatch.setattr(T, "bf16_supported", lambda: False)
-    assert T.training_precision(True, cpu) == "fp32" and T.training_precision(True, cuda) == "bf16-autocast"
-    monkeypatch.setattr(T, "bf16_supported", lambda: True)
-    assert T.training_precision(True, cpu) == "bf16-autocast" and T.training_precision(False, cpu) == "fp32"
+    monkeypatch.setattr(train, "bf16_supported", lambda: False)
+    assert train.training_precision(True, cpu) == "fp32" and train.training_precision(True, cuda) == "bf16-autocast"
+    monkeypatch.setattr(train, "bf16_supported", lambda: True)
+    assert train.training_precision(True, cpu) == "bf16-autocast" and train.training_precision(False, cpu) == "fp32"
 
 
 def test_pairs_sharing_a_database_describe_it_once_with_the_same_recall(tmp_path, monkeypatch):
     split, stores = _world(tmp_path)
     val = next(p for p in split.pairs if p.region == "val")
     twin = EvalPair("day__night_again", val.database, val.query, val.positives, region="val")
-    model = T.CAE(T.CAEConfig(SHAPE, 4, 4, 4, "c1")).eval()
-    alone = [T.pair_recall(model, stores, p) for p in (val, twin)]
+    model = cae.CAE(cae.CAEConfig(SHAPE, 4, 4, 4, "c1")).eval()
+    alone = [train.pair_recall(model, stores, p) for p in (val, twin)]
     described = []
-    real = T.describe
-    monkeypatch.setattr(T, "describe", lambda m, s, t: described.append(t.name) or real(m, s, t))
+    real = train.describe
+    monkeypatch.setattr(train, "describe", lambda m, s, t: described.append(t.name) or real(m, s, t))
     cache = {}
-    shared = [T.pair_recall(model, stores, p, cache=cache) for p in (val, twin)]
+    shared = [train.pair_recall(model, stores, p, cache=cache) for p in (val, twin)]
     assert shared == alone
     assert sorted(described) == ["day", "night"]  # the database and the queries once each, not twice
 
@@ -302,23 +306,25 @@ def test_pairs_sharing_a_database_describe_it_once_with_the_same_recall(tmp_path
 def test_a_c1_caes_whitening_is_made_once_from_its_weights_and_maps_as_the_evaluation_would_fit_it(tmp_path, monkeypatch):
     """baselines.code_whitening (the train stage): the PCA of the CAE's codes of the training maps, saved in its folder;
     the same as fitting it in the evaluate stage, taken up again only for the same weights and maps."""
-    from caevpr import baselines as B
+    from caevpr.models import pca
+    from caevpr.stages import baselines
+    from caevpr.store import checkpoints
 
     _run(tmp_path, "run", _params(epochs=1))
     split, stores = S.load(tmp_path / "split"), {n: F.open_store(tmp_path / "features" / n) for n in ("day", "night")}
-    maps = T.region_set(split, stores, "train")
-    model = T.load_model(tmp_path / "run" / T.LAST, maps.shape)
-    saved = B.code_whitening(model, maps, tmp_path / "run")
-    direct = B.fit_pca(maps, model.dim, transform=lambda m: model.describe(torch.from_numpy(m).float()).numpy())
+    maps = mapsets.region_set(split, stores, "train")
+    model = checkpoints.load_model(tmp_path / "run" / checkpoints.LAST, maps.shape)
+    saved = baselines.code_whitening(model, maps, tmp_path / "run")
+    direct = pca.fit_pca(maps, model.dim, transform=lambda m: model.describe(torch.from_numpy(m).float()).numpy())
     assert np.array_equal(np.asarray(saved.components), direct.components) and np.array_equal(saved.mean, direct.mean)
-    assert (tmp_path / "run" / B.WHITENING).is_file()
-    monkeypatch.setattr(B, "fit_pca", lambda *a, **k: pytest.fail("refitted a whitening made from the same weights and maps"))
-    again = B.code_whitening(model, maps, tmp_path / "run")
+    assert (tmp_path / "run" / checkpoints.WHITENING).is_file()
+    monkeypatch.setattr(baselines, "fit_pca", lambda *a, **k: pytest.fail("refitted a whitening made from the same weights and maps"))
+    again = baselines.code_whitening(model, maps, tmp_path / "run")
     assert np.array_equal(np.asarray(again.components), direct.components)
     monkeypatch.undo()
     _run(tmp_path, "run", _params(epochs=2))  # the weights change: the record no longer matches, so it is refitted
     fitted = []
-    real_fit = B.fit_pca
-    monkeypatch.setattr(B, "fit_pca", lambda *a, **k: fitted.append(1) or real_fit(*a, **k))
-    B.code_whitening(T.load_model(tmp_path / "run" / T.LAST, maps.shape), maps, tmp_path / "run")
+    real_fit = pca.fit_pca
+    monkeypatch.setattr(baselines, "fit_pca", lambda *a, **k: fitted.append(1) or real_fit(*a, **k))
+    baselines.code_whitening(checkpoints.load_model(tmp_path / "run" / checkpoints.LAST, maps.shape), maps, tmp_path / "run")
     assert fitted == [1]

@@ -1,4 +1,4 @@
-"""`python -m caevpr describe|match|info ...`: the same as the `caevpr` command (src/caevpr/cli.py)."""
+"""`python -m caevpr <subcommand> ...`: the same as the `caevpr` command (src/caevpr/cli/commands.py)."""
 import sys
 
 from .cli import main

@@ -1,0 +1,211 @@
+"""Scoring every descriptor method on one evaluation pair: Recall@N, PR/AP, distance distributions, top-k.
+
+Each `methods.Method` (raw map, pooling, PCA, a trained CAE, NetVLAD) is computed from a `Context`, which
+holds what computing them needs (feature stores, fitted PCAs, trained CAEs). Every method is scored on the
+same queries and database, and its results are written as data files that the report stage reads.
+"""
+from __future__ import annotations
+
+import json
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from ..datasets.traversal import EvalPair
+from ..models.projection import RandomProjection
+from ..retrieval import metrics, search, stats
+from ..run.atomic import atomic_dir, atomic_write
+from ..run.progress import note
+from .descriptors import Context, descriptors
+from .methods import Method
+
+
+@dataclass
+class MethodResult:
+    """Everything measured for one method on one pair."""
+
+    method: Method
+    recall: dict[int, float]
+    pr: metrics.PRCurve
+    distances: search.DistanceHistograms
+    neighbours: search.Neighbours  # top-k per query
+    intervals: dict[str, stats.Interval] = field(default_factory=dict)  # "R@1", "AP": 95% block bootstrap (add_intervals)
+    first_correct: np.ndarray | None = None  # per query: rank of the first correct match (1-based), 0: none in the top max(recall_at)
+    validation: dict[str, float] | None = None  # R@N and AP on the validation queries (evaluate_method's validation_pair)
+
+    @property
+    def top1_correct(self) -> np.ndarray:
+        return self.first_correct == 1
+
+    @property
+    def top1_similarity(self) -> np.ndarray:
+        return self.neighbours.similarity[:, 0]
+
+    def summary(self) -> dict:
+        m = self.method
+        out = {"label": m.label, "kind": m.kind, "backbone": m.backbone, "group": m.group, "seed": m.seed,
+               "dim": m.dim, "AP": self.pr.ap,
+               "AP (recall of queries)": self.pr.ap_of_queries}
+        out.update({f"R@{n}": r for n, r in self.recall.items()})
+        out["R@100%P"] = self.pr.recall_at_full_precision()
+        out["R@100%P (recall of queries)"] = self.pr.recall_at_full_precision(of_queries=True)
+        out["distance gap"] = self.distances.gap
+        for k, iv in self.intervals.items():  # flat floats, so that dvc metrics show lists them too
+            out[f"{k} low"], out[f"{k} high"] = iv.low, iv.high
+        return out
+
+
+def pair_descriptors(method: Method, ctx: Context, pair: EvalPair) -> tuple[search.Descriptors, search.Descriptors]:
+    """(database, queries) descriptors of a pair. A random projection of fewer maps than its dimension is
+    sampled for both at once (`RandomProjection.project_together`), the same law as one drawn matrix."""
+    if method.kind != "rp":
+        return descriptors(method, ctx, pair.database), descriptors(method, ctx, pair.query)
+    from ..store.mapsets import MapSet
+
+    stores = ctx.stores[method.backbone]
+    parts = [(stores[t.name], stores[t.name].rows(t.images)) for t in (pair.database, pair.query)]
+    if sum(len(r) for _, r in parts) > method.dim:  # then drawing the matrix costs less than the Gram matrix
+        return descriptors(method, ctx, pair.database), descriptors(method, ctx, pair.query)
+    z = RandomProjection(method.dim).project_together(MapSet.of(parts))
+    return search.InMemory(z[:len(parts[0][1])]), search.InMemory(z[len(parts[0][1]):])
+
+
+def evaluate_method(method: Method, ctx: Context, pair: EvalPair, recall_at, keep: int, bins: int,
+                    validation_pair: EvalPair | None = None) -> MethodResult:
+    """Score one method on a test pair and, with `validation_pair`, on its validation queries too (`validate`),
+    describing a database both share once."""
+    started = time.perf_counter()
+    db, q = pair_descriptors(method, ctx, pair)
+    nn = search.top_k(q, db, max(max(recall_at), keep), chunk=ctx.chunk)
+    hit = metrics.correct_matrix(nn, pair.positives)[:, :max(recall_at)]
+    result = MethodResult(
+        first_correct=np.where(hit.any(axis=1), hit.argmax(axis=1) + 1, 0),
+        method=method,
+        recall=metrics.recall_at_n(nn, pair.positives, recall_at, database_size=len(db)),
+        pr=metrics.pr_curve(nn, pair.positives),
+        distances=search.distance_histograms(q, db, pair.positives, bins=bins, chunk=ctx.chunk),
+        neighbours=search.Neighbours(nn.index[:, :keep], nn.similarity[:, :keep]),
+    )
+    n = min(recall_at)
+    if validation_pair is not None:
+        shared = method.kind != "rp" and validation_pair.database.images == pair.database.images
+        result.validation = validate(method, ctx, validation_pair, recall_at, database=db if shared else None)
+    note(f"evaluate {pair.name}: {method.label}: R@{n} {result.recall[n]:.3f}, AP {result.pr.ap:.3f} "
+         f"({time.perf_counter() - started:.0f} s)" + ("" if result.validation is None else
+                                                       f"; validation R@{n} {result.validation[f'R@{n}']:.3f}, AP {result.validation['AP']:.3f}"))
+    return result
+
+
+def ground_truth_window(pair: EvalPair) -> int:
+    """The pair's ground-truth window in queries: the median number of database images a query counts as
+    correct (5 for Nordland's +-2 frames). A block of the bootstrap is never shorter, so that queries that
+    share correct matches stay together."""
+    return int(np.median([len(p) for p in pair.positives])) if pair.positives else 1
+
+
+def block_plan(results: list[MethodResult], pair: EvalPair) -> stats.BlockPlan:
+    """How the pair's queries are resampled for every method's interval and every paired test (stats.block_length
+    on the methods' per-query top-1 correctness, floored at the ground-truth window)."""
+    return stats.block_length([r.top1_correct for r in results], ground_truth_window(pair))
+
+
+def add_intervals(results: list[MethodResult], plan: stats.BlockPlan, recall_at) -> None:
+    """Every method's 95% block-bootstrap intervals of each Recall@N and of AP, on the same resamples (the
+    plan's), so that their intervals are comparable and paired differences can be drawn from them."""
+    if not results or not len(results[0].first_correct):
+        return
+    idx = plan.indices(len(results[0].first_correct))
+    for r in results:
+        fc = r.first_correct
+        r.intervals = {f"R@{n}": stats.mean_interval((fc > 0) & (fc <= n), idx=idx) for n in recall_at}
+        r.intervals["AP"] = stats.ap_interval(r.top1_correct, r.top1_similarity, idx=idx)
+
+
+def validate(method: Method, ctx: Context, pair: EvalPair, recall_at, database: search.Descriptors | None = None) -> dict[str, float]:
+    """A method's Recall@N and AP on a validation pair (the validation region's queries against the same database,
+    or against the validation region's frames under the paper's protocol): what the report chooses a family's
+    best member (a CAE's PCA rival) by, never the test queries. Only the nearest neighbours are computed (no
+    distances, no intervals); `database`: its descriptors when the test pair already made them."""
+    if database is None:
+        database, q = pair_descriptors(method, ctx, pair)
+    else:
+        q = descriptors(method, ctx, pair.query)
+    nn = search.top_k(q, database, max(recall_at), chunk=ctx.chunk)
+    return {**{f"R@{n}": v for n, v in metrics.recall_at_n(nn, pair.positives, recall_at, database_size=len(database)).items()},
+            "AP": metrics.pr_curve(nn, pair.positives).ap}
+
+
+PR_FILE, DISTANCES_FILE = "pr.csv", "distances.csv"  # under reports/plots/<pair>/
+PER_QUERY_FILE, VALIDATION_FILE = "per_query.csv", "validation.json"  # under reports/eval/<pair>/
+
+
+def write_results(pair: EvalPair, results: list[MethodResult], unavailable: list[Method], folder: str | Path,
+                  plots_folder: str | Path, metrics_file: str | Path, weights: dict[str, str] | None = None,
+                  plan: stats.BlockPlan | None = None, validation: dict | None = None,
+                  validation_pair: EvalPair | None = None) -> None:
+    """Per pair: `folder`/metrics.json (every number, `weights`: each backbone's weights identity, and the
+    bootstrap's block `plan`), retrievals.csv (top-k per query), per_query.csv (per method and query: the rank
+    of the first correct match, the top-1 decision and its similarity at full float32 precision: what paired
+    tests and means over seeds resample) and, for a pair with a validation region, validation.json (`validate`
+    on `validation_pair`); `plots_folder`/pr.csv (every method's precision-recall
+    curve: `dvc plots show` draws them in one chart per pair) and distances.csv (true and false match counts
+    per L2-distance bin); and the flat DVC metrics file."""
+    folder, plots_folder = Path(folder), Path(plots_folder)
+    summary = {
+        "pair": pair.name, "label": pair.meta.get("label", pair.name), "region": pair.region,
+        "queries": pair.n_queries, "database": len(pair.database), "criterion": pair.criterion,
+        "AP convention": "AP and R@100%P: recall over correct top-1 decisions (the authors' code); "
+                         "'(recall of queries)': recall over queries with a true match",
+        "methods": {r.method.name: r.summary() for r in results},
+        "not available": {m.name: f"not available: needs {m.missing}" for m in unavailable},
+        "weights": dict(weights or {}),
+        "bootstrap": (plan or stats.BlockPlan(1, 1, float("nan"))).as_dict(),
+    }
+    flat = {r.method.name: {k: round(v, 4) for k, v in r.summary().items() if k.startswith(("AP", "R@")) and "queries" not in k}
+            for r in results}
+    tables = {
+        plots_folder / PR_FILE: pd.concat([pd.DataFrame({
+            "method": r.method.curve_label, "name": r.method.name, "order": np.arange(len(r.pr.recall)), "recall": r.pr.recall,
+            "precision": r.pr.precision, "recall_of_queries": r.pr.recall_of_queries}) for r in results]) if results else pd.DataFrame(),
+        plots_folder / DISTANCES_FILE: pd.concat([pd.DataFrame({
+            "method": r.method.curve_label, "name": r.method.name,
+            "distance": (r.distances.edges[:-1] + r.distances.edges[1:]) / 2,
+            "true": r.distances.true_counts, "false": r.distances.false_counts}) for r in results]) if results else pd.DataFrame(),
+    }
+    per_query = pd.DataFrame({  # what paired tests and means over seeds resample
+        "method": np.repeat([r.method.name for r in results], pair.n_queries),
+        "query": np.tile(np.arange(pair.n_queries), len(results)),
+        "rank": np.concatenate([r.first_correct for r in results]) if results else np.zeros(0, int),
+        "top1_correct": np.concatenate([r.top1_correct for r in results]).astype(int) if results else np.zeros(0, int),
+        "top1_similarity": np.concatenate([r.top1_similarity for r in results]) if results else np.zeros(0, np.float32),
+    })
+    val = None if validation is None else {"pair": validation_pair.name if validation_pair else "",
+                                           "queries": validation_pair.n_queries if validation_pair else 0,
+                                           "methods": validation}
+    gt = [set(p.tolist()) for p in pair.positives]
+    tables[folder / "retrievals.csv"] = pd.concat([pd.DataFrame({
+        "method": r.method.name,
+        "query": np.repeat(np.asarray(pair.query.images), r.neighbours.index.shape[1]),
+        "rank": np.tile(np.arange(1, r.neighbours.index.shape[1] + 1), pair.n_queries),
+        "database": np.asarray(pair.database.images)[r.neighbours.index.ravel()],
+        "similarity": r.neighbours.similarity.ravel(),
+        "correct": [int(j) in gt[i] for i, row in enumerate(r.neighbours.index) for j in row],
+    }) for r in results])
+    # both folders are written aside and each renamed into place whole, then the DVC metrics file: a run
+    # killed part-way leaves the previous results (or none), never a mix that looks complete
+    with atomic_dir(folder) as out, atomic_dir(plots_folder) as plots_out:
+        (out / "metrics.json").write_text(json.dumps(summary, indent=1))
+        per_query.to_csv(out / PER_QUERY_FILE, index=False, float_format="%.9g")  # float32 exactly
+        if val is not None:
+            (out / VALIDATION_FILE).write_text(json.dumps(val, indent=1))
+        for path, df in tables.items():
+            target = out / path.relative_to(folder) if path.is_relative_to(folder) else plots_out / path.relative_to(plots_folder)
+            target.parent.mkdir(parents=True, exist_ok=True)
+            df.to_csv(target, index=False, float_format="%.6g")
+    with atomic_write(metrics_file) as tmp:
+        Path(tmp).write_text(json.dumps(flat, indent=1))
+
+

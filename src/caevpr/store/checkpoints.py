@@ -1,0 +1,40 @@
+"""A trained CAE's folder: the checkpoint files the train stage writes (whole or not at all) and reads back."""
+from __future__ import annotations
+
+from pathlib import Path
+
+import torch
+
+from ..models.cae import CAE, CAEConfig
+from ..run.atomic import atomic_write
+
+STATE, LAST, BEST = "state.pt", "last.pt", "best.pt"  # resumable state, last epoch, best validation epoch
+
+
+def _tensor_bytes(obj) -> int:
+    """Bytes of the tensors in a (nested) checkpoint: about what torch.save writes."""
+    if isinstance(obj, torch.Tensor):
+        return obj.numel() * obj.element_size()
+    if isinstance(obj, dict):
+        return sum(_tensor_bytes(v) for v in obj.values())
+    if isinstance(obj, (list, tuple)):
+        return sum(_tensor_bytes(v) for v in obj)
+    return 0
+
+
+def save_checkpoint(obj, path: Path) -> None:
+    """A checkpoint written whole or not at all (a full disk: DiskFull, the previous checkpoint kept)."""
+    with atomic_write(path, needed=_tensor_bytes(obj)) as tmp:
+        torch.save(obj, tmp)
+
+
+def load_model(path: str | Path, in_shape: tuple[int, int, int]) -> CAE:
+    """A trained CAE from `last.pt` / `best.pt`, in eval mode."""
+    ckpt = torch.load(path, map_location="cpu", weights_only=True)
+    c = ckpt["config"]
+    model = CAE(CAEConfig(tuple(in_shape), c["d1"], c["d2"], c["d3"], c["variant"]))
+    model.load_state_dict(ckpt["model"])
+    return model.eval()
+
+
+WHITENING = "whitening.npz"  # in a c1 CAE's model folder: the PCA of its codes of the training maps
