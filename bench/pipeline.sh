@@ -31,7 +31,8 @@ if [[ -d $src/.venv ]]; then ln -s "$src/.venv" .venv; else bash environment/set
 export PYTHONPATH=$dir/repo/src                 # this clone's code, whichever checkout the venv was made in
 export TORCHINDUCTOR_CACHE_DIR=$dir/inductor     # compile from cold, as a first run does (a warm cache from an
                                                 # earlier run hid ~40 s of compilation in the features stage)
-[[ -z $config ]] || caevpr config "$config"
+# the configuration command of the cloned commit (before the subpackages it was python -m caevpr.config)
+if [[ -n $config && -f src/caevpr/config.py ]]; then python -m caevpr.config "$config"; elif [[ -n $config ]]; then python -m caevpr config "$config"; fi
 log=$dir/repro.log
 t0=$(date +%s.%N); dvc repro >"$log" 2>&1 || { tail -20 "$log"; exit 1; }; t1=$(date +%s.%N)
 dvc repro >/dev/null 2>&1; t2=$(date +%s.%N)

@@ -12,7 +12,7 @@ from ..run.atomic import atomic_write
 from ..store.checkpoints import LAST, load_model
 from .modelcard import ModelCard, ModelError
 
-COMPACT = "last.fp16.pt"  # a published model folder's weights (caevpr.publish), beside its model.json
+COMPACT = "last.fp16.pt"  # a published model folder's weights (caevpr publish), beside its model.json
 
 
 TEST_METRICS = "test.json"  # a published model folder's test metrics per pair, from its run's evaluation

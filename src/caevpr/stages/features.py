@@ -60,7 +60,7 @@ def build(features_params, split, root: str | Path, part: tuple[int, int] | None
 
 
 def main(argv: list[str] | None = None) -> int:
-    """`python -m caevpr.features --part i/n`: compute the i-th of n shares of every store the features stage
+    """`python -m caevpr.stages.features --part i/n`: compute the i-th of n shares of every store the features stage
     makes, e.g. one per GPU (CUDA_VISIBLE_DEVICES=i); then `dvc repro` completes and publishes the stores."""
     from ..datasets import split
     from . import params
