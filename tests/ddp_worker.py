@@ -5,7 +5,7 @@ from pathlib import Path
 import torch.distributed as dist
 
 sys.path.insert(0, str(Path(__file__).parent))
-from test_train import CFG, _params, _run  # noqa: E402
+from test_train import _params, _run  # noqa: E402
 
 if __name__ == "__main__":
     root, processes = Path(sys.argv[1]), int(sys.argv[2])

@@ -154,6 +154,15 @@ def code_deps(notebook: Path) -> list[str]:
     return deps
 
 
+def test_every_data_file_of_the_package_is_named_with_the_module_that_reads_it():
+    """DATA_FILES is kept by hand: a file added beside the code without an entry would not be a stage's dep."""
+    found = {p.relative_to(SRC).as_posix() for p in SRC.rglob("*") if p.is_file() and p.suffix not in (".py", ".pyc")}
+    listed = {f for files in DATA_FILES.values() for f in files}
+    assert found == listed, f"data files in src/caevpr not in DATA_FILES (or listed and gone): {found ^ listed}"
+    for module, files in DATA_FILES.items():
+        assert all(Path(f).name in MODULES[module].read_text() for f in files), module
+
+
 def stages() -> dict[str, dict]:
     """dvc.yaml's stages, a matrix or foreach stage by its `do` body."""
     return {name: s.get("do", s) for name, s in yaml.safe_load((ROOT / "dvc.yaml").read_text())["stages"].items()}

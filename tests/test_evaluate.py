@@ -270,6 +270,37 @@ def test_projecting_a_pairs_maps_together_has_the_law_of_one_drawn_gaussian_matr
     assert db.values.shape == (len(pair.database), 512) and q.values.shape == (pair.n_queries, 512)
 
 
+def test_a_whitened_caes_codes_and_a_pairs_gram_root_are_made_once_and_are_what_each_method_made_alone(tmp_path, monkeypatch):
+    """Context.cae_codes: a whitened CAE's traversals are encoded once for the CAE and its whitenings;
+    Context.gram_roots: a pair's Gram root is made once for all its random projections. Each method's
+    descriptors are still the very bytes it made on its own (the chunks of map_fn; project_together; both
+    normalised once more by search.InMemory, as before)."""
+    _run(tmp_path, "model", _params(epochs=1))
+    split, stores = _world(tmp_path / "again")
+    pair = split.pair("day", "night", "test")
+    ctx = descriptors.Context(stores={"synthetic": stores})
+    ctx.caes[CFG.name] = checkpoints.load_model(tmp_path / "model" / checkpoints.LAST, stores["day"].shape[1:])
+    cae = MT.Method("cae", "synthetic", 4, config=CFG.name)
+    fit = pca.fit_pca(mapsets.region_set(split, stores, "train"), 3, transform=descriptors.map_fn(cae, ctx))
+    white = [MT.Method("cae_whiten", "synthetic", d, config=f"{CFG.name}+w{d}") for d in (3, 2)]
+    ctx.pcas[("cae", CFG.name)] = fit
+    for m in white:
+        ctx.pcas[("cae", m.config)] = fit.truncated(m.dim)
+    monkeypatch.setitem(descriptors.CHUNK, "cae", 3)  # several chunks per traversal
+    for m in (cae, *white):
+        for trav in (pair.database, pair.query):
+            store = stores[trav.name]
+            alone = descriptors._chunked(store, store.rows(trav.images), descriptors.map_fn(m, ctx), 3)
+            np.testing.assert_array_equal(descriptors.descriptors(m, ctx, trav).values, search.l2_normalise(alone), err_msg=f"{m.name} {trav.name}")
+    assert sorted(k[1] for k in ctx.cae_codes) == ["day", "night"]  # one encoding per traversal, for three methods
+    for dim in (512, 1024):  # more dimensions than the pair has maps: projected together
+        db, q = evaluate.pair_descriptors(MT.Method("rp", "synthetic", dim, config=str(dim)), ctx, pair)
+        parts = [(stores[t.name], stores[t.name].rows(t.images)) for t in (pair.database, pair.query)]
+        alone = projection.RandomProjection(dim).project_together(mapsets.MapSet.of(parts))
+        np.testing.assert_array_equal(np.concatenate([db.values, q.values]), search.l2_normalise(alone))
+    assert len(ctx.gram_roots) == 1
+
+
 def test_every_seed_of_a_configuration_is_its_own_method_of_one_group():
     from caevpr.stages import params
 

@@ -1,6 +1,5 @@
 """The landing page (reports/index.html) and the notebook runner's tidying of rendered notebooks."""
 import json
-import re
 from html.parser import HTMLParser
 from pathlib import Path
 

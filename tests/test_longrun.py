@@ -2,7 +2,6 @@
 import subprocess
 from pathlib import Path
 
-import pandas as pd
 import pytest
 import torch
 import yaml

@@ -11,6 +11,7 @@ OpenIBL's key layout (random values) that also gives VGG16 its weights, as the p
 The same runs in the authors' layout (`robotcar_authors`, regions from `pr_dataset.csv`) go through split
 and train."""
 import json
+import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -28,7 +29,6 @@ from caevpr.models import backbones as B
 from caevpr.datasets import registry
 from caevpr.datasets import town
 from caevpr.stages import params
-from caevpr.report import figures
 from caevpr.datasets import split
 from caevpr.datasets.images import read_image
 from caevpr.datasets.robotcar import AUTHORS_CSV, IMAGE_DIR
@@ -203,13 +203,22 @@ def test_figures_exist_and_name_the_datasets_they_show(repo):
     assert "figures/fig1_examples.jpg" in (repo / "reports/index.html").read_text()
 
 
+EVALUATION_ONLY = [t["name"] for d in PAPER["data"]["test_datasets"] for t in d["traversals"]]  # Nordland, UACampus
+
+
 @pytest.fixture(scope="module")
-def authors_repo(world, scratch):
-    repo = copy_repo(scratch("authors"), _miniature(world, "robotcar_authors", "robotcar_authors"),
-                     "configs/paper.yaml")
-    log = dvc(repo, "repro", "train@alexnet_matconvnet-128-128-8-c2-43", "train@vgg16-128-128-128-c1-43")
+def authors_repo(world, repo, scratch):
+    """The same runs in the authors' layout through split and two CAEs. Nordland's and UACampus's stores are
+    the paper miniature's (the same files, weights and settings): the features stage finds them complete and
+    computes only the RobotCar runs' (JPEGs here, so other images)."""
+    authors = copy_repo(scratch("authors"), _miniature(world, "robotcar_authors", "robotcar_authors"),
+                        "configs/paper.yaml")
+    for store in (repo / "data/features").glob("*/*"):
+        if store.name in EVALUATION_ONLY:
+            shutil.copytree(store, authors / store.relative_to(repo))
+    log = dvc(authors, "repro", "train@alexnet_matconvnet-128-128-8-c2-43", "train@vgg16-128-128-128-c1-43")
     assert "Running stage 'split'" in log and "Running stage 'features'" in log
-    return repo
+    return authors
 
 
 def test_the_authors_layout_gives_the_split_its_regions_and_trains(authors_repo, world):
@@ -221,6 +230,11 @@ def test_the_authors_layout_gives_the_split_its_regions_and_trains(authors_repo,
         want = csv["dataset_type"].map({1: "test", 2: "train", 3: "val"}).to_numpy()
         assert list(s.regions[name]) == list(want), name
     assert set(s.regions["summer"]) == {"test"}  # Nordland stays evaluation-only
+    features = (authors_repo / "reports/02_features.ipynb").read_text()
+    for backbone in BACKBONES:
+        for name in EVALUATION_ONLY:  # the paper miniature's stores, taken as they are
+            assert f"reusing complete store data/features/{backbone}-288x192/{name}" in features, (backbone, name)
+        assert f"reusing complete store data/features/{backbone}-288x192/{next(iter(RUNS))}" not in features
     for config, dim_at_least in (("alexnet_matconvnet_128-128-8_c2_s43", 8), ("vgg16_128-128-128_c1_s43", 128)):
         summary = json.loads((authors_repo / f"reports/metrics/train_{config}.json").read_text())
         assert summary["epochs"] == 2 and summary["dim"] >= dim_at_least and 0 <= summary["val_r1"] <= 1

@@ -12,7 +12,7 @@ import torch
 import yaml
 
 from caevpr.store import checkpoints as T
-from caevpr.stages.configuration import remove_strays, strays
+from caevpr.stages.configuration import pipeline_outputs, strays
 from conftest import copy_repo, dvc
 
 pytestmark = pytest.mark.pipeline
@@ -64,7 +64,7 @@ def test_repro_runs_every_stage_then_is_a_no_op(repo, log):
     assert f"train_{CONFIG}.json" in shown and "val_r1" in shown and "eval_night__snow.json" in shown
     scores = json.loads((repo / "reports/eval/night__snow/metrics.json").read_text())
     assert {"raw efficientnet_lite0", "gem efficientnet_lite0", "pca_whiten efficientnet_lite0 256",
-            f"cae efficientnet_lite0 8-8-4_c1_s43"} <= set(scores["methods"])
+            "cae efficientnet_lite0 8-8-4_c1_s43"} <= set(scores["methods"])
     assert all(0 <= m["R@1"] <= m["R@5"] <= m["R@10"] <= 1 for m in scores["methods"].values())
     assert "not available: needs a Pitts30k NetVLAD checkpoint" in json.dumps(scores["not available"])
     assert "OursE 8-8-4 c1 (4-d)" in (repo / "reports/tables/table3_results.md").read_text()
@@ -207,6 +207,37 @@ def test_caevpr_describe_gives_the_evaluations_descriptors_and_match_its_recall(
     assert info["test"]["dbNight vs. qSnow"]["R@1"] == round(saved["R@1"], 4) and "R@1 low" in info["test"]["dbNight vs. qSnow"]
 
 
+def test_restore_puts_the_committed_default_run_back_after_another_configuration_ran(repo):
+    """Issue 45: another configuration's `dvc repro` rewrites params.yaml, dvc.lock, reports/ and data/;
+    `caevpr config --restore` gives back the committed run, files and data alike."""
+    git = ["git", "-c", "user.name=test", "-c", "user.email=test@example.com"]
+    # the default run as the first `dvc repro` made it (the tests before only read it), committed as a default
+    # run is; run here, before the tests that change the pipeline, so that nothing has to be recomputed first
+    assert "up to date" in dvc(repo, "status") and not strays(repo, pipeline_outputs(repo))
+    subprocess.run([*git, "add", "-A"], cwd=repo, check=True)
+    subprocess.run([*git, "commit", "-q", "-m", "the default run"], cwd=repo, check=True)
+    weights = repo / f"data/models/{CONFIG}" / T.LAST
+    committed = weights.read_bytes()
+    p = yaml.safe_load((repo / "params.yaml").read_text())
+    p["train"].update(epochs=3, processes=1)  # another configuration
+    (repo / "params.yaml").write_text(yaml.safe_dump(p, sort_keys=False))
+    dvc(repo, "repro", "train@efficientnet_lite0-8-8-4-c1-43")
+    other = repo / "data/models/efficientnet_lite0_8-8-2_c1_s43"  # what a configuration with other CAEs leaves
+    other.mkdir()
+    (other / "state.pt").write_bytes(b"another run's checkpoint")
+    (weights.parent / "notes.txt").write_text("a file another run added inside an output folder")
+    changed = subprocess.run(["git", "status", "--porcelain"], cwd=repo, capture_output=True, text=True).stdout
+    assert "params.yaml" in changed and "dvc.lock" in changed and "reports/" in changed
+    assert weights.read_bytes() != committed
+    out = subprocess.run([sys.executable, "-m", "caevpr", "config", "--restore"], cwd=repo, capture_output=True, text=True)
+    assert out.returncode == 0, out.stderr
+    assert subprocess.run(["git", "status", "--porcelain"], cwd=repo, capture_output=True, text=True).stdout == ""
+    assert weights.read_bytes() == committed
+    assert not other.exists() and not (weights.parent / "notes.txt").exists()
+    assert f"removed data/models/{other.name}" in out.stdout
+    assert "up to date" in dvc(repo, "status")
+
+
 def test_changing_a_split_parameter_reruns_the_split_and_what_follows_it(repo):
     """Up to the features stage (what follows it reruns by the same rule); then the parameter goes back and
     the split and its stores come out as before, so the later tests find every later stage up to date."""
@@ -286,37 +317,6 @@ def test_train_processes_2_makes_the_stage_train_under_torchrun(repo):
     assert "torch.distributed.run --standalone --nproc_per_node=2" in (repo / f"reports/03_train_{CONFIG}.ipynb").read_text()
     summary = json.loads((repo / f"reports/metrics/train_{CONFIG}.json").read_text())
     assert summary["epochs"] == 2 and 0 <= summary["val_r1"] <= 1
-
-
-def test_restore_puts_the_committed_default_run_back_after_another_configuration_ran(repo):
-    """Issue 45: another configuration's `dvc repro` rewrites params.yaml, dvc.lock, reports/ and data/;
-    `caevpr config --restore` gives back the committed run, files and data alike."""
-    git = ["git", "-c", "user.name=test", "-c", "user.email=test@example.com"]
-    dvc(repo, "repro")  # the run as the tests before left it, committed as the default run, once the
-    if remove_strays(repo):  # CAEs the experiment before trained (outputs of no stage now) are gone, as in a
-        dvc(repo, "repro")  # committed run: evaluate depends on all of data/models
-    subprocess.run([*git, "add", "-A"], cwd=repo, check=True)
-    subprocess.run([*git, "commit", "-q", "-m", "the default run"], cwd=repo, check=True)
-    weights = repo / f"data/models/{CONFIG}" / T.LAST
-    committed = weights.read_bytes()
-    p = yaml.safe_load((repo / "params.yaml").read_text())
-    p["train"].update(epochs=3, processes=1)  # another configuration
-    (repo / "params.yaml").write_text(yaml.safe_dump(p, sort_keys=False))
-    dvc(repo, "repro", "train@efficientnet_lite0-8-8-4-c1-43")
-    other = repo / "data/models/efficientnet_lite0_8-8-2_c1_s43"  # what a configuration with other CAEs leaves
-    other.mkdir()
-    (other / "state.pt").write_bytes(b"another run's checkpoint")
-    (weights.parent / "notes.txt").write_text("a file another run added inside an output folder")
-    changed = subprocess.run(["git", "status", "--porcelain"], cwd=repo, capture_output=True, text=True).stdout
-    assert "params.yaml" in changed and "dvc.lock" in changed and "reports/" in changed
-    assert weights.read_bytes() != committed
-    out = subprocess.run([sys.executable, "-m", "caevpr", "config", "--restore"], cwd=repo, capture_output=True, text=True)
-    assert out.returncode == 0, out.stderr
-    assert subprocess.run(["git", "status", "--porcelain"], cwd=repo, capture_output=True, text=True).stdout == ""
-    assert weights.read_bytes() == committed
-    assert not other.exists() and not (weights.parent / "notes.txt").exists()
-    assert f"removed data/models/{other.name}" in out.stdout
-    assert "up to date" in dvc(repo, "status")
 
 
 def test_strays_are_what_no_output_of_the_pipeline_holds(tmp_path):

@@ -39,7 +39,7 @@ def test_real_nordland_pipeline_gives_real_results(repo):
     assert len(split) == 2 * len(FRAMES) and set(split["region"]) >= {"train", "val", "test"}
     scores = json.loads((repo / f"reports/eval/{PAIR}/metrics.json").read_text())
     methods = scores["methods"]
-    raw, cae = methods["raw efficientnet_lite0"], methods[f"cae efficientnet_lite0 32-32-16_c1_s43"]
+    raw, cae = methods["raw efficientnet_lite0"], methods["cae efficientnet_lite0 32-32-16_c1_s43"]
     for m in methods.values():
         assert {"AP", "R@1", "R@5", "R@10", "R@20"} <= set(m) and all(0 <= m[k] <= 1 for k in ("AP", "R@1", "R@5"))
     chance = 5 / len(FRAMES)  # a 5-frame window among the summer frames

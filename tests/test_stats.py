@@ -79,8 +79,6 @@ def _pair_results(n: int = 80, seed: int = 5):
     precision), and validation results in which the 4-d PCA-whitening is the best of the PCA family."""
     import pandas as pd
 
-    from caevpr.report import tables
-
     rng = np.random.default_rng(seed)
     truth = rng.random(n)
     decisions = {"cae b 4-4-4_c1_s43": (truth > 0.1, truth), "raw b": (truth > 0.7, rng.random(n)),

@@ -1,7 +1,6 @@
 """CAE training: training region only, reproducible, resumable after SIGKILL or a full disk, and stopping on divergence."""
 import errno
 import json
-import os
 import signal
 import subprocess
 import sys

@@ -489,4 +489,3 @@ def load(folder: str | Path) -> Split:
             )
         )
     return Split(traversals=traversals, regions=regions, pairs=pairs)
-

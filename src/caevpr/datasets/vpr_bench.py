@@ -14,10 +14,6 @@ VPR_BENCH_GT = "ground_truth_new.npy"
 VPR_BENCH_FOLDERS = ("ref", "query")
 
 
-
-
-
-
 def database_and_query(root: Path, specs, default_folders: tuple[str, str], dataset: str) -> list[Traversal]:
     """The two traversals, [database, query], of a dataset whose ground truth indexes its folders' files
     (frames = natural file order); `folder` defaults to the dataset's own folder names."""

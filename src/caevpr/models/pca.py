@@ -24,10 +24,6 @@ from .pooling import flat_normalised
 PCA_KINDS = ("pca", "pca_whiten", "pca_whiten_reg")  # plain, whitened, whitened with OAS-shrunk eigenvalues
 
 
-
-
-
-
 def oas_shrinkage(eigenvalues: np.ndarray, samples: int) -> float:
     """The Oracle Approximating Shrinkage coefficient (Chen, Wiesel, Eldar & Hero, IEEE TSP 2010) of the covariance
     of `samples` vectors whose sample covariance has these eigenvalues, as scikit-learn's `sklearn.covariance.oas`
@@ -126,17 +122,9 @@ def _save_npz(path, mean: np.ndarray, explained_variance: np.ndarray, components
             np.lib.format.write_array(fh, np.asarray(samples, dtype=np.int64))
 
 
-
-
-
-
 def pca_rank(n: int) -> int:
     """The most components a PCA of n samples has: their centred matrix has rank at most n - 1."""
     return max(n - 1, 1)
-
-
-
-
 
 
 def _column_source(maps, transform) -> tuple[Columns, int, int]:
@@ -164,14 +152,6 @@ def _top_eigen(gram: torch.Tensor, k: int, exact_up_to: int) -> tuple[torch.Tens
         q = torch.linalg.qr(g @ q).Q
     w, v = torch.linalg.eigh((q.T @ g @ q).double())
     return w.flip(0)[:k], (q.double() @ v.flip(1)[:, :k])
-
-
-
-
-
-
-
-
 
 
 def _component_block(columns: Columns, a: int, b: int, inv_norms: torch.Tensor, coefficients: torch.Tensor):
@@ -218,9 +198,3 @@ def fit_pca(maps, dim: int, out: str | Path | None = None, transform=None, exact
         return PCAModel(mean, components, explained_variance, n)
     _save_npz(out, mean, explained_variance, component_blocks(), (d, k), n)
     return PCAModel.load(out)
-
-
-
-
-
-

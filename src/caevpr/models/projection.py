@@ -46,17 +46,27 @@ class RandomProjection:
     def project_together(self, maps) -> np.ndarray:
         """The projections of every map of `maps` (a MapSet: a pair's database and queries) by one Gaussian
         matrix, sampled exactly in distribution without drawing it: each column of X R is N(0, X X^T), and
-        the columns are independent, so X R has the law of L W with L L^T = X X^T (from the N x N Gram
-        matrix, read a block of columns at a time) and W an N x dim Gaussian matrix. N^2 (D + dim) work
-        and N x dim normals instead of D x dim of them: far less when N < dim (the demo's pairs: 299 maps;
-        134,400 x 4096 normals took 18 s there). Deterministic for a seed, but another draw than `project`'s."""
-        n, d = len(maps), int(np.prod(maps.shape))
-        gram = gram_matrix(lambda a, b: map_columns(maps, a, b), n, column_blocks(n, d, 2**29), torch.float64, "projection Gram matrix")
-        normalise_gram(gram)
-        w, u = torch.linalg.eigh(gram)
-        root = u * w.clamp(min=0).sqrt()  # root @ root.T == gram
+        the columns are independent, so X R has the law of L W with L L^T = X X^T (`gram_root`) and W an
+        N x dim Gaussian matrix. N^2 (D + dim) work and N x dim normals instead of D x dim of them: far less
+        when N < dim (the demo's pairs: 299 maps; 134,400 x 4096 normals took 18 s there). Deterministic for a
+        seed, but another draw than `project`'s."""
+        return self.sample(gram_root(maps))
+
+    def sample(self, root: torch.Tensor) -> np.ndarray:
+        """`project_together` from the maps' `gram_root`, which every projection of the same maps shares."""
+        n = len(root)
         g = torch.Generator().manual_seed(int(np.random.SeedSequence([self.seed, n]).generate_state(1)[0]))
         return l2_normalise((root @ torch.randn((n, self.dim), generator=g, dtype=torch.float64)).float().numpy())
+
+
+def gram_root(maps) -> torch.Tensor:
+    """L (N x N, float64) with L L^T = X X^T for the L2-normalised flattened maps X of `maps` (a MapSet), from
+    their Gram matrix read a block of columns at a time: what `project_together` samples from."""
+    n, d = len(maps), int(np.prod(maps.shape))
+    gram = gram_matrix(lambda a, b: map_columns(maps, a, b), n, column_blocks(n, d, 2**29), torch.float64, "projection Gram matrix")
+    normalise_gram(gram)
+    w, u = torch.linalg.eigh(gram)
+    return u * w.clamp(min=0).sqrt()  # root @ root.T == gram
 
 
 @lru_cache(maxsize=2)  # the evaluation's two projections (one per CAE size) of one backbone

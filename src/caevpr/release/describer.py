@@ -68,12 +68,6 @@ def names_of(images: list[Path], root: str | Path | None = None) -> list[str]:
         raise ValueError(f"--root {root}: not a folder above every image (e.g. {images[0]})") from None
 
 
-
-
-
-
-
-
 class Describer:
     """Turns images into descriptors with one trained model folder and one method."""
 
@@ -167,10 +161,3 @@ class Describer:
 
 
 # ---------------------------------------------------------------------------------------- descriptor files
-
-
-
-
-
-
-

@@ -251,4 +251,3 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     print(f"published {args.run} -> {target}")
     return 0
-

@@ -18,6 +18,7 @@ import numpy as np
 import pandas as pd
 
 from ..retrieval.stats import Interval, average_precision, interval, resample_indices, seed_draws, two_sided_p
+from ..stages.methods import is_trained
 
 
 class DifferenceError(ValueError):
@@ -77,7 +78,7 @@ def seeds_of(methods: list[str], method: str) -> list[str]:
     """The method names `method` stands for: itself, or every seed of a CAE group (`cae <backbone> <shape>`)."""
     if method in methods:
         return [method]
-    return [m for m in methods if m.startswith(("cae ", "cae_whiten ")) and "+" not in m and m.rsplit("_s", 1)[0] == method]
+    return [m for m in methods if is_trained(m) and "+" not in m and m.rsplit("_s", 1)[0] == method]
 
 
 def scored(results, split, pair: str, method: str, where: str) -> Scored:

@@ -91,14 +91,6 @@ def image_grid(images: dict[str, list[np.ndarray]], titles: dict[str, list[str]]
     return fig
 
 
-
-
-
-
-
-
-
-
 def training_curves(history: pd.DataFrame, title: str, raw_r1: float | None = None) -> plt.Figure:
     """Loss (training, validation reconstruction) and validation Recall@1/5 against epoch; epoch 0 is the
     untrained CAE, the dashed line the raw backbone map's Recall@1 on the same validation pairs."""
@@ -121,15 +113,3 @@ def training_curves(history: pd.DataFrame, title: str, raw_r1: float | None = No
         ax.legend(fontsize=8, loc="upper center", bbox_to_anchor=(0.5, -0.2), ncol=2, frameon=False)
     fig.tight_layout()
     return fig
-
-
-
-
-
-
-
-
-
-
-
-

@@ -58,8 +58,6 @@ class RunInfo:
         }
 
 
-
-
 def machines(provenance_dir: str | Path) -> list[str]:
     """The distinct machines (CPU, threads, GPU) named by the stages' provenance files."""
     seen = []

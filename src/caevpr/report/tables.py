@@ -121,18 +121,6 @@ def table2(results: dict[str, PairResults], pair: str) -> pd.DataFrame:
     return pd.DataFrame(rows).sort_values(["backbone", "variant", "d1", "d2", "d3"]).reset_index(drop=True)
 
 
-
-
-
-
-
-
-
-
-
-
-
-
 PAPER_TABLE3 = Path(__file__).with_name("paper_table3.csv")
 # the paper's method -> (descriptor kind, backbones that are its counterpart, what the paper's one was)
 PAPER_METHODS = {
@@ -153,8 +141,6 @@ def validation_curves(train_dir: str | Path, configs, out: str | Path) -> pd.Dat
     with atomic_write(out) as tmp:
         curves.to_csv(tmp, index=False, float_format="%.6g")
     return curves
-
-
 
 
 def paper_table3() -> pd.DataFrame:
@@ -205,11 +191,7 @@ def paper_vs_run(results: dict[str, PairResults], pair_datasets: dict[str, str],
     return pd.DataFrame(rows)
 
 
-
-
 RIVAL_FAMILY = ("pca", "pca_whiten", "pca_whiten_reg")  # the PCA family a CAE is compared with
-
-
 
 
 @dataclass(frozen=True)

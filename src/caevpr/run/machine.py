@@ -1,11 +1,10 @@
 """What machine ran a stage: CPU model, its bf16 hardware and vector ISA, threads, GPU. CPUs that share a
 model name differ here (an "AMD EPYC" with AVX2 only, another with AVX512-BF16), and bf16 results and speed
-differ with them, so provenance, publications and benchmarks name all of it, through `describe` and `label`."""
+differ with them, so provenance, publications and benchmarks name all of it, through `describe` and `label`.
+torch is imported where it is asked (3 s): the stage runner reads this module without needing it."""
 from __future__ import annotations
 
 import platform
-
-import torch
 
 
 def cpu_model() -> str:
@@ -46,6 +45,8 @@ def label(prov: dict) -> str:
 
 def bf16_supported() -> bool:
     """Whether this CPU runs bfloat16 natively (AVX512-BF16 or AMX); elsewhere bf16 autocast is slow."""
+    import torch
+
     for probe in (getattr(torch.cpu, "_is_avx512_bf16_supported", None), getattr(torch.cpu, "_is_amx_tile_supported", None)):
         try:
             if probe is not None and probe():

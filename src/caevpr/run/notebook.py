@@ -4,7 +4,7 @@ Used by every stage in dvc.yaml: `python -m caevpr.run.notebook notebooks/01_spl
 The rendered notebook is written under a temporary name and renamed only when it ran to the end, so a
 failed run never leaves a report that looks complete (papermill keeps the failed copy as *.failed.ipynb).
 Beside it, `reports/provenance/<notebook>.json` records the commit, the package versions and the device that
-ran it (a DVC output, so dvc.lock tracks it; no timestamps, so two runs of one commit on one machine give the
+ran it (`provenance`) (a DVC output, so dvc.lock tracks it; no timestamps, so two runs of one commit on one machine give the
 same bytes).
 Every stage notebook starts with `notebook.setup()`, so it also runs cell by cell in JupyterLab, whose kernels
 start in `notebooks/`: paths are resolved from the repository root, as under DVC.
@@ -15,11 +15,12 @@ import argparse
 import json
 import os
 import shutil
+import subprocess
 import sys
 import tempfile
 from pathlib import Path
 
-from .provenance import provenance
+from . import provenance
 
 KERNEL = "caevpr"
 
@@ -82,14 +83,6 @@ def tidy(nb) -> None:
 STOPS = ("DiskFull",)
 
 
-
-
-
-
-
-
-
-
 def kernel_config(sockets: str):
     """The kernel talks to papermill over Unix sockets in the private folder `sockets` (IPC), not local TCP
     ports: nothing else on the machine can connect, and ipykernel has no reason to warn about unencrypted TCP."""
@@ -99,6 +92,20 @@ def kernel_config(sockets: str):
     c.KernelManager.transport = "ipc"
     c.KernelManager.ip = os.path.join(sockets, "kernel")
     return c
+
+
+def start_provenance() -> subprocess.Popen:
+    """`provenance.provenance()` as JSON, made by a second process while the notebook runs: it imports torch
+    for the machine's facts (3 s), on the core that the kernel's single-threaded start leaves idle."""
+    return subprocess.Popen([sys.executable, "-m", provenance.__name__], stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True)
+
+
+def finish_provenance(recording: subprocess.Popen) -> str:
+    out, err = recording.communicate()
+    if recording.returncode != 0:
+        raise RuntimeError(f"recording the stage's provenance failed (python -m caevpr.run.provenance):\n{err}")
+    return out
 
 
 def run(notebook: str | Path, out_dir: str | Path = "reports", parameters: dict | None = None, suffix: str = "") -> Path:
@@ -113,17 +120,21 @@ def run(notebook: str | Path, out_dir: str | Path = "reports", parameters: dict 
     tmp = out_dir / f".{target.name}.tmp.ipynb"
     failed = out_dir / f"{target.stem}.failed.ipynb"
     sockets = tempfile.mkdtemp(prefix="caevpr-kernel-")
+    recording = start_provenance()
     try:
         pm.execute_notebook(
             str(notebook), str(tmp), parameters=parameters or {}, kernel_name=KERNEL,
             cwd=os.getcwd(), progress_bar=False, log_output=True, config=kernel_config(sockets),
         )
     except BaseException:
+        recording.kill()
+        recording.wait()
         if tmp.exists():
             os.replace(tmp, failed)
         raise
     finally:
         shutil.rmtree(sockets, ignore_errors=True)
+    record = finish_provenance(recording)
     nb = nbformat.read(tmp, as_version=4)
     tidy(nb)
     nbformat.write(nb, tmp)
@@ -134,7 +145,7 @@ def run(notebook: str | Path, out_dir: str | Path = "reports", parameters: dict 
     prov = out_dir / "provenance" / f"{target.stem}.json"
     prov.parent.mkdir(parents=True, exist_ok=True)
     prov_tmp = prov.with_name(f".{prov.name}.tmp")
-    prov_tmp.write_text(json.dumps(provenance(), indent=1))
+    prov_tmp.write_text(record)
     os.replace(prov_tmp, prov)
     os.replace(tmp, target)
     failed.unlink(missing_ok=True)

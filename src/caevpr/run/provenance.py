@@ -63,3 +63,7 @@ def provenance() -> dict:
 def commit(root: str | Path = ".") -> str:
     """The checked-out commit, and the code, notebook or params files that differ from it."""
     return describe_commit(git_state(root))
+
+
+if __name__ == "__main__":  # what caevpr.run.notebook records beside a rendered stage
+    print(json.dumps(provenance(), indent=1), end="")

@@ -143,4 +143,3 @@ def main(argv: list[str] | None = None) -> int:
     print(f"{args.config}: every dataset and weights file is in place; copied to {args.to}. Next: dvc repro "
           f"(it replaces the committed default run's dvc.lock and reports/; `caevpr config --restore` puts it back)")
     return 0
-

@@ -34,6 +34,12 @@ class Context:
     # one PCA's codes of the traversals described last, (backbone, dim, traversal, images) -> (N, dim): PCA, its
     # whitening and the regularised one scale the same projection, the costly part for a long map
     pca_codes: dict[tuple, np.ndarray] = field(default_factory=dict)
+    # a whitened CAE's codes, (config, traversal, images) -> its chunks' (n, dim) codes: the CAE's method and its
+    # whitenings (`cae_whiten`) describe the same traversals with the same encoder
+    cae_codes: dict[tuple, list[np.ndarray]] = field(default_factory=dict)
+    # the Gram root of the pair projected last, (backbone, database, images, query, images) -> (N, N): every
+    # random projection of one pair's maps samples from it (evaluate.pair_descriptors)
+    gram_roots: dict[tuple, torch.Tensor] = field(default_factory=dict)
 
     def weights(self) -> dict[str, str]:
         """backbone -> the identity of the weights its maps were made with (a SHA-256 for files and folders)."""
@@ -86,7 +92,27 @@ def descriptors(method: Method, ctx: Context, traversal) -> search.Descriptors:
             ctx.pca_codes = {k: v for k, v in ctx.pca_codes.items() if k[:2] == key[:2]}  # one PCA's codes at a time
             ctx.pca_codes[key] = _chunked(store, rows, pca.codes, ctx.chunk)
         return search.InMemory(pca.scale(ctx.pca_codes[key], method.kind != "pca", method.kind == "pca_whiten_reg").astype(np.float32))
+    if method.kind in ("cae", "cae_whiten") and ("cae", _cae_of(method)) in ctx.pcas:
+        chunks = _cae_chunks(method, ctx, store, rows, traversal)
+        if method.kind == "cae":
+            return search.InMemory(np.concatenate(chunks))
+        pca = ctx.pcas[("cae", method.config)]
+        return search.InMemory(np.concatenate([pca.project(c, whiten=True).astype(np.float32) for c in chunks]))
     return search.InMemory(_chunked(store, rows, map_fn(method, ctx), CHUNK.get(method.kind, ctx.chunk)))
+
+
+def _cae_of(method: Method) -> str:
+    return method.config if method.kind == "cae" else method.cae_config
+
+
+def _cae_chunks(method: Method, ctx: Context, store: FeatureStore, rows: np.ndarray, traversal) -> list[np.ndarray]:
+    """A whitened CAE's codes of a traversal, chunk by chunk as `map_fn` makes them, encoded once for the CAE's
+    method and each of its whitenings (exactly the arrays each would make: the same chunks, the same bytes)."""
+    key = (_cae_of(method), traversal.name, traversal.images)
+    if key not in ctx.cae_codes:
+        codes, chunk = map_fn(Method("cae", method.backbone, 0, config=key[0]), ctx), CHUNK["cae"]
+        ctx.cae_codes[key] = [codes(store.read(rows[a:a + chunk])) for a in range(0, len(rows), chunk)]
+    return ctx.cae_codes[key]
 
 
 def load_context(P, available: list[Method], features_dir, baselines_dir, models_dir, store_names,

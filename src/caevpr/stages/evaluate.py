@@ -1,7 +1,7 @@
 """Scoring every descriptor method on one evaluation pair: Recall@N, PR/AP, distance distributions, top-k.
 
-Each `methods.Method` (raw map, pooling, PCA, a trained CAE, NetVLAD) is computed from a `Context`, which
-holds what computing them needs (feature stores, fitted PCAs, trained CAEs). Every method is scored on the
+Each `methods.Method` (raw map, pooling, PCA, a trained CAE, NetVLAD) is computed from a `descriptors.Context`,
+which holds what computing them needs (feature stores, fitted PCAs, trained CAEs). Every method is scored on the
 same queries and database, and its results are written as data files that the report stage reads.
 """
 from __future__ import annotations
@@ -15,7 +15,7 @@ import numpy as np
 import pandas as pd
 
 from ..datasets.traversal import EvalPair
-from ..models.projection import RandomProjection
+from ..models.projection import RandomProjection, gram_root
 from ..retrieval import metrics, search, stats
 from ..run.atomic import atomic_dir, atomic_write
 from ..run.progress import note
@@ -60,7 +60,8 @@ class MethodResult:
 
 def pair_descriptors(method: Method, ctx: Context, pair: EvalPair) -> tuple[search.Descriptors, search.Descriptors]:
     """(database, queries) descriptors of a pair. A random projection of fewer maps than its dimension is
-    sampled for both at once (`RandomProjection.project_together`), the same law as one drawn matrix."""
+    sampled for both at once (`RandomProjection.project_together`), the same law as one drawn matrix, from the
+    pair's Gram matrix, made once for all its projections (`Context.gram_roots`)."""
     if method.kind != "rp":
         return descriptors(method, ctx, pair.database), descriptors(method, ctx, pair.query)
     from ..store.mapsets import MapSet
@@ -69,7 +70,10 @@ def pair_descriptors(method: Method, ctx: Context, pair: EvalPair) -> tuple[sear
     parts = [(stores[t.name], stores[t.name].rows(t.images)) for t in (pair.database, pair.query)]
     if sum(len(r) for _, r in parts) > method.dim:  # then drawing the matrix costs less than the Gram matrix
         return descriptors(method, ctx, pair.database), descriptors(method, ctx, pair.query)
-    z = RandomProjection(method.dim).project_together(MapSet.of(parts))
+    key = (method.backbone, pair.database.name, pair.database.images, pair.query.name, pair.query.images)
+    if key not in ctx.gram_roots:  # one pair's at a time: every projection of the pair samples from it
+        ctx.gram_roots = {key: gram_root(MapSet.of(parts))}
+    z = RandomProjection(method.dim).sample(ctx.gram_roots[key])
     return search.InMemory(z[:len(parts[0][1])]), search.InMemory(z[len(parts[0][1]):])
 
 
@@ -207,5 +211,3 @@ def write_results(pair: EvalPair, results: list[MethodResult], unavailable: list
             df.to_csv(target, index=False, float_format="%.6g")
     with atomic_write(metrics_file) as tmp:
         Path(tmp).write_text(json.dumps(flat, indent=1))
-
-

@@ -57,8 +57,6 @@ def build(features_params, split, root: str | Path, part: tuple[int, int] | None
     return pd.DataFrame(rows)
 
 
-
-
 def main(argv: list[str] | None = None) -> int:
     """`python -m caevpr.stages.features --part i/n`: compute the i-th of n shares of every store the features stage
     makes, e.g. one per GPU (CUDA_VISIBLE_DEVICES=i); then `dvc repro` completes and publishes the stores."""

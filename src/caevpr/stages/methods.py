@@ -10,6 +10,14 @@ from __future__ import annotations
 from dataclasses import dataclass
 from pathlib import Path
 
+TRAINED_KINDS = ("cae", "cae_whiten")  # the kinds made of a trained CAE: its codes, and its codes PCA-whitened
+
+
+def is_trained(method_name: str) -> bool:
+    """Whether a saved result's method name (`<kind> <backbone> ...`) is made of a trained CAE (`Method.trained`)."""
+    return method_name.split(" ", 1)[0] in TRAINED_KINDS
+
+
 NETVLAD_DIM = 4096  # the paper's NetVLAD row: PCA-whitened to 4096-d
 LETTER = {"alexnet": "A", "alexnet_matconvnet": "A", "alexnet_caffenet": "A", "vgg16": "V"}  # the paper's OursA / OursV; else OursE
 
@@ -29,7 +37,7 @@ class Method:
     @property
     def trained(self) -> bool:
         """A CAE, or what is computed from one (its whitened codes)."""
-        return self.kind in ("cae", "cae_whiten")
+        return self.kind in TRAINED_KINDS
 
     @property
     def cae_config(self) -> str:

@@ -80,16 +80,6 @@ class Ranks:
         return t.tolist()
 
 
-
-
-
-
-
-
-
-
-
-
 def epoch_order(n: int, seed: int, epoch: int) -> np.ndarray:
     """The sample order of one epoch: depends only on (seed, epoch), so a resumed run repeats it."""
     return np.random.default_rng([seed, epoch]).permutation(n)
@@ -162,10 +152,6 @@ def shape_of(cfg: TrainConfig) -> dict:
     return {k: v for k, v in asdict(cfg).items() if k != "seed" and not (k == "recipe" and not v)}
 
 
-
-
-
-
 def train(
     cfg: TrainConfig,
     tp,
@@ -195,18 +181,8 @@ def train(
     model = CAE(CAEConfig(tuple(train_set.shape), cfg.d1, cfg.d2, cfg.d3, cfg.variant)).to(ranks.device)
     model = model.to(memory_format=torch.channels_last)  # ~13% faster convolutions on the CPU (bench/train.py)
     opt = torch.optim.Adam(model.parameters(), lr=tp.lr, betas=(0.9, 0.999), weight_decay=0.0)
-    history, start, best = [], 0, None
     state_file = folder / STATE
-    if state_file.is_file():
-        state = torch.load(state_file, map_location=ranks.device, weights_only=True)
-        if state["identity"] == identity and state["epoch"] <= tp.epochs:
-            model.load_state_dict(state["model"])
-            opt.load_state_dict(state["optimizer"])
-            history, start, best = state["history"], state["epoch"], state["best"]
-            if ranks.lead:
-                print(f"resuming {cfg.name} after epoch {start} of {tp.epochs}")
-        elif ranks.lead:
-            print(f"{state_file}: checkpoint of another setting (or more epochs); training from scratch")
+    history, start, best = resume(state_file, identity, model, opt, tp.epochs, ranks, cfg.name)
     if start < tp.epochs and processes != ranks.world:
         raise RuntimeError(
             f"{cfg.name}: train.processes = {processes} but this is {ranks.world} process(es); run it with "
@@ -234,30 +210,9 @@ def train(
     autocast = dict(device_type=ranks.device.type, dtype=torch.bfloat16, enabled=precision == "bf16-autocast")
     for epoch in range(start + 1, tp.epochs + 1):
         started = time.perf_counter()
-        net.train()
-        epoch_set = train_set.for_epoch(cfg.seed, epoch)
-        order = epoch_order(len(epoch_set), cfg.seed, epoch)
-        total, count = 0.0, 0
-        batches = range(0, len(order), tp.batch_size)
-        for a in progress_bar(batches, desc=f"{cfg.name} epoch {epoch}/{tp.epochs}", leave=False, disable=not ranks.lead):
-            idx = order[a:a + tp.batch_size][ranks.rank::ranks.world]  # this process's share of the global batch
-            if len(order[a:a + tp.batch_size]) < ranks.world:
-                continue  # a last batch too small to give every process a sample
-            with torch.autocast(**autocast):
-                recon, target = net(epoch_set.read(idx).to(ranks.device).contiguous(memory_format=torch.channels_last))
-                loss = F.mse_loss(recon.float(), target)
-            batch_sum, batch_n = ranks.total(loss.item() * len(idx), len(idx))
-            if not math.isfinite(batch_sum) or batch_sum / batch_n > MAX_LOSS:
-                raise TrainingDiverged(
-                    f"{cfg.name}: training loss became {batch_sum / batch_n:.4g} at epoch {epoch}, batch {a // tp.batch_size} "
-                    f"(limit {MAX_LOSS}); lower train.lr or check the feature store for bad values"
-                )
-            opt.zero_grad(set_to_none=True)
-            loss.backward()
-            opt.step()
-            total, count = total + batch_sum, count + int(batch_n)
+        train_loss = train_epoch(net, opt, train_set.for_epoch(cfg.seed, epoch), cfg, epoch, tp, ranks, autocast)
         if ranks.lead:
-            row = evaluate(epoch, total / count, time.perf_counter() - started)
+            row = evaluate(epoch, train_loss, time.perf_counter() - started)
             history.append(row)
             if not math.isnan(row["val_r1"]) and (best is None or row["val_r1"] > best["val_r1"]):
                 best = {"epoch": epoch, "val_r1": row["val_r1"], "val_r5": row["val_r5"]}
@@ -272,20 +227,70 @@ def train(
         return Result(history=pd.DataFrame(), folder=folder, summary={})
     save_checkpoint({"config": asdict(cfg), "epoch": tp.epochs, "model": model.state_dict()}, folder / LAST)
     hist = pd.DataFrame(history)
-    raw = [raw_recall(stores, p) for p in val_pairs]
+    summary = summarise(cfg, hist, best, model.dim, len(train_set), precision, [raw_recall(stores, p) for p in val_pairs])
+    return Result(history=hist, folder=folder, summary=summary)
+
+
+def resume(state_file: Path, identity: dict, model, opt, epochs: int, ranks: Ranks, name: str) -> tuple[list, int, dict | None]:
+    """(history, epochs done, best epoch) of a checkpoint made for exactly this `identity`, its model and optimiser
+    state loaded; a fresh start ([], 0, None) when there is none or it is another setting's."""
+    if not state_file.is_file():
+        return [], 0, None
+    state = torch.load(state_file, map_location=ranks.device, weights_only=True)
+    if state["identity"] == identity and state["epoch"] <= epochs:
+        model.load_state_dict(state["model"])
+        opt.load_state_dict(state["optimizer"])
+        if ranks.lead:
+            print(f"resuming {name} after epoch {state['epoch']} of {epochs}")
+        return state["history"], state["epoch"], state["best"]
+    if ranks.lead:
+        print(f"{state_file}: checkpoint of another setting (or more epochs); training from scratch")
+    return [], 0, None
+
+
+def train_epoch(net, opt, epoch_set, cfg: TrainConfig, epoch: int, tp, ranks: Ranks, autocast: dict) -> float:
+    """One epoch over `epoch_set` in the (seed, epoch) order, each process its share of every global batch;
+    the mean training loss over all processes. A loss that is not finite or above MAX_LOSS stops the run."""
+    net.train()
+    order = epoch_order(len(epoch_set), cfg.seed, epoch)
+    total, count = 0.0, 0
+    batches = range(0, len(order), tp.batch_size)
+    for a in progress_bar(batches, desc=f"{cfg.name} epoch {epoch}/{tp.epochs}", leave=False, disable=not ranks.lead):
+        idx = order[a:a + tp.batch_size][ranks.rank::ranks.world]  # this process's share of the global batch
+        if len(order[a:a + tp.batch_size]) < ranks.world:
+            continue  # a last batch too small to give every process a sample
+        with torch.autocast(**autocast):
+            recon, target = net(epoch_set.read(idx).to(ranks.device).contiguous(memory_format=torch.channels_last))
+            loss = F.mse_loss(recon.float(), target)
+        batch_sum, batch_n = ranks.total(loss.item() * len(idx), len(idx))
+        if not math.isfinite(batch_sum) or batch_sum / batch_n > MAX_LOSS:
+            raise TrainingDiverged(
+                f"{cfg.name}: training loss became {batch_sum / batch_n:.4g} at epoch {epoch}, batch {a // tp.batch_size} "
+                f"(limit {MAX_LOSS}); lower train.lr or check the feature store for bad values"
+            )
+        opt.zero_grad(set_to_none=True)
+        loss.backward()
+        opt.step()
+        total, count = total + batch_sum, count + int(batch_n)
+    return total / count
+
+
+def summarise(cfg: TrainConfig, hist: pd.DataFrame, best: dict | None, dim: int, train_images: int, precision: str,
+              raw: list[dict[int, float]]) -> dict:
+    """The training's summary (reports/metrics/train_<config>.json): the last epoch's losses and validation
+    recall, the best epoch's, the untrained encoder's and the raw map's (`raw`: its recall per validation pair)."""
     last = hist.iloc[-1]
     evaluated = hist.dropna(subset=["val_r1"])
-    summary = {
+    return {
         "config": cfg.name, "backbone": cfg.backbone, "d1": cfg.d1, "d2": cfg.d2, "d3": cfg.d3, "variant": cfg.variant,
         "seed": cfg.seed,
-        "dim": model.dim, "epochs": int(last["epoch"]), "train_images": len(train_set), "precision": precision,
+        "dim": dim, "epochs": int(last["epoch"]), "train_images": train_images, "precision": precision,
         "train_loss": float(last["train_loss"]), "val_loss": float(last["val_loss"]),
         "val_r1": float(evaluated["val_r1"].iloc[-1]), "val_r5": float(evaluated["val_r5"].iloc[-1]),
         "untrained_val_r1": float(evaluated["val_r1"].iloc[0]),
         "raw_val_r1": float(np.mean([r[1] for r in raw])), "raw_val_r5": float(np.mean([r[5] for r in raw])),
         "best_epoch": best["epoch"] if best else 0, "best_val_r1": best["val_r1"] if best else float("nan"),
     }  # no timing here: the metrics of two identical runs are byte-identical (seconds per epoch: the history)
-    return Result(history=hist, folder=folder, summary=summary)
 
 
 def epoch_line(name: str, row: dict, epochs: int, seconds: list[float]) -> str:
@@ -295,8 +300,6 @@ def epoch_line(name: str, row: dict, epochs: int, seconds: list[float]) -> str:
     r1 = "" if math.isnan(row["val_r1"]) else f", val R@1 {row['val_r1']:.3f}"
     return (f"{name} epoch {row['epoch']}/{epochs}: train loss {row['train_loss']:.4f}, val loss {row['val_loss']:.4f}{r1}, "
             f"{row['seconds']:.0f} s, ETA {left / 60:.0f} min")
-
-
 
 
 def write_reports(result: Result, metrics_file: str | Path, history_file: str | Path) -> None:

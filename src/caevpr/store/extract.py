@@ -51,8 +51,6 @@ def precision(fast: bool, device: torch.device) -> str:
     return "fp32"
 
 
-
-
 def color_jitter(rgb: torch.Tensor, copy: int, i: int) -> torch.Tensor:
     """The authors' training augmentation, ColorJitter(0.7, 0.7, 0.7, 0.5) before the resize, drawn from a
     seed fixed by (copy, image index) so a copy is the same in every run and in every worker."""
@@ -173,15 +171,9 @@ def extract(
     if min(shape[1:]) < 1:
         raise ValueError(f"features.height x width = {height}x{width} is too small for backbone {backbone.name}")
     expect = identity(backbone, images, image_format, shape, height, width, prec, jitter, compile, degrade)
-    if path.exists():
-        try:
-            store = open_store(path, expect)
-            print(f"reusing complete store {path}")
-            return store
-        except (StaleStoreError, FileNotFoundError, json.JSONDecodeError) as err:
-            print(f"rebuilding {path}: {err}")
-            shutil.rmtree(path)
-
+    complete = _complete(path, expect)
+    if complete is not None:
+        return complete
     partial = path.with_name(f".{path.name}.partial")
     n = len(images)
     n_batches = -(-n // batch_size)
@@ -216,10 +208,30 @@ def extract(
     bar.close()
     if part is not None:
         return None
+    return _publish(partial, path, expect, n_batches, dev)
+
+
+def _complete(path: Path, expect: dict) -> FeatureStore | None:
+    """The store at `path` when it is complete and holds what `expect` describes; else None, a stale one removed."""
+    if not path.exists():
+        return None
+    try:
+        store = open_store(path, expect)
+        print(f"reusing complete store {path}")
+        return store
+    except (StaleStoreError, FileNotFoundError, json.JSONDecodeError) as err:
+        print(f"rebuilding {path}: {err}")
+        shutil.rmtree(path)
+        return None
+
+
+def _publish(partial: Path, path: Path, expect: dict, n_batches: int, dev: torch.device) -> FeatureStore:
+    """Rename a partial store whose every batch is done into place, with its index (no timing in it: identical
+    runs give identical bytes)."""
     with _locked(path):
         if not _done(partial, n_batches).all():
             raise RuntimeError(f"{partial}: batches are still missing after this run; rerun to complete the store")
-        index = {**expect, "made": {"device": dev.type, "torch": torch.__version__}}  # no timing: identical runs, identical bytes
+        index = {**expect, "made": {"device": dev.type, "torch": torch.__version__}}
         (partial / INDEX).write_text(json.dumps(index))
         for f in partial.glob("done*.npy"):
             f.unlink()

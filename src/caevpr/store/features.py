@@ -3,7 +3,7 @@
 One store per (backbone, weights, resolution, traversal): `maps.npy`, an (N, C, H, W) float16 array that
 later stages memory-map or read a batch at a time, and `index.json`, which records what the maps are
 (image paths, shape, backbone, weights identity, preprocessing, precision). A store whose index does not
-match what is asked for is stale and is never used. A store is built in a `.partial` folder, a fixed batch
+match what is asked for is stale and is never used. A store is built (`extract`) in a `.partial` folder, a fixed batch
 at a time, with the finished batches recorded, so a killed run resumes where it stopped and gives the same
 bytes; it is renamed into place only when complete.
 """
@@ -132,11 +132,6 @@ def open_store(path: str | Path, expect: dict | None = None) -> FeatureStore:
 # ---------------------------------------------------------------- writing
 
 
-
-
-
-
-
 def identity(backbone: Backbone, images: Sequence[str], image_format: str, shape, height: int, width: int, prec: str,
              jitter: int = 0, compiled: bool = False, degrade: Degradation | None = None) -> dict:
     """Everything that determines a store's bytes: two stores with equal identities hold the same maps. A store
@@ -157,32 +152,6 @@ def identity(backbone: Backbone, images: Sequence[str], image_format: str, shape
         **({"degrade": degrade.label} if degrade else {}),
         "images": list(images),
     }
-
-
-
-
-
-
-
-
-
-
-
-
-
-
-
-
-
-
-
-
-
-
-
-
-
-
 
 
 def prune(root: str | Path, keep: Sequence[str | Path]) -> list[Path]:
@@ -211,10 +180,6 @@ def store_dir(root: str | Path, backbone_params, features_params) -> Path:
     return Path(root) / store_name(backbone_params.name, fp.height, fp.width)
 
 
-
-
-
-
 def open_stores(root: str | Path, backbone_params, features_params, names) -> dict[str, FeatureStore]:
     """The complete stores of one backbone configuration, by store name (see `store_names`)."""
     folder, fp = store_dir(root, backbone_params, features_params), features_params
@@ -224,9 +189,6 @@ def open_stores(root: str | Path, backbone_params, features_params, names) -> di
         if got != (backbone_params.name, fp.height, fp.width):
             raise StaleStoreError(f"{st.path}: holds {got}, params ask for {(backbone_params.name, fp.height, fp.width)}; rerun the features stage")
     return stores
-
-
-
 
 
 JITTER = "~jitter"  # store name suffix of the k-th colour-jittered copy of a traversal's training images
