@@ -38,7 +38,7 @@ def main() -> int:
     vgg.trunk.to(dev)
     x = torch.rand(32, 3, 480, 640, device=dev) * 255
     for label, amp in (("fp32", False), ("AMP (bf16, channels_last)", True)):
-        trunk = vgg.trunk.to(memory_format=torch.channels_last if amp else torch.contiguous_format)
+        vgg.trunk.to(memory_format=torch.channels_last if amp else torch.contiguous_format)
         xx = x.contiguous(memory_format=torch.channels_last) if amp else x
         with torch.inference_mode():
             s = timed(lambda: vgg(xx, torch.bfloat16 if amp else None), 5)

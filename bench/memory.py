@@ -49,7 +49,6 @@ def _store_with(path: Path, n: int, shape, seed: int | None):
     import numpy as np
 
     from caevpr.store import features
-    from caevpr.store import extract
 
     path.mkdir(parents=True, exist_ok=True)
     features.create_npy(path / features.MAPS, (n, *shape))
@@ -73,7 +72,6 @@ def case(kind: str, n: int, root: Path) -> dict:
     import torch
 
     from caevpr.store import features
-    from caevpr.store import extract
     from caevpr.retrieval import search
     from caevpr.store import mapsets as T
 
@@ -81,6 +79,8 @@ def case(kind: str, n: int, root: Path) -> dict:
     store_path = root / f"lite0-{n}"
     if kind == "features":
         import cv2
+
+        from caevpr.store import extract
 
         image = root / "image.png"
         if not image.exists():
