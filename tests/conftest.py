@@ -22,6 +22,22 @@ SHARED_DATA = ROOT.parent / "shared" / "data"
 SHARED_WEIGHTS = ROOT.parent / "shared" / "weights"
 
 
+# The test modules that build long miniature runs (`dvc repro` in a temporary clone), longest first as measured
+# in a fresh clone's suite (docs/benchmarks.md, "The test suite"). With two pytest-xdist workers (pyproject.toml)
+# each module runs in one worker, in the order collected: these go first, so that no long module starts when
+# the other worker is nearly done.
+LONGEST_FIRST = ("test_real_config.py", "test_paper_config.py", "test_pipeline.py", "test_real_nordland.py",
+                 "test_reliability.py", "test_degrade.py")
+
+
+def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
+    """Run the modules of LONGEST_FIRST first, in that order; the others after them as collected."""
+    def rank(item: pytest.Item) -> int:
+        name = item.path.name
+        return LONGEST_FIRST.index(name) if name in LONGEST_FIRST else len(LONGEST_FIRST)
+    items.sort(key=rank)  # stable: a module's tests keep their order
+
+
 def shared(path: str, under: Path = SHARED_DATA) -> Path:
     """A path under ../shared/data (or `under`), or skip the test with the reason when it is absent."""
     p = under / path
