@@ -30,6 +30,25 @@ LONGEST_FIRST = ("test_real_config.py", "test_paper_config.py", "test_pipeline.p
                  "test_reliability.py", "test_degrade.py")
 
 
+def _one_core_per_worker() -> None:
+    """Give each pytest-xdist worker its share of the cores (two workers on two cores: one thread each).
+
+    torch and OpenMP would otherwise start as many threads as there are cores in every worker, and in every
+    `dvc repro` a worker runs (they inherit the environment), so two workers would run four threads on two
+    cores (docs/benchmarks.md, "Oversubscription"). A thread count the caller set is kept.
+    """
+    workers = int(os.environ.get("PYTEST_XDIST_WORKER_COUNT", "1"))
+    if workers <= 1:
+        return
+    threads = str(max(1, (os.cpu_count() or 1) // workers))
+    for name in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS"):
+        os.environ.setdefault(name, threads)
+    torch.set_num_threads(int(os.environ["OMP_NUM_THREADS"]))
+
+
+_one_core_per_worker()
+
+
 def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
     """Run the modules of LONGEST_FIRST first, in that order; the others after them as collected."""
     def rank(item: pytest.Item) -> int:
