@@ -35,7 +35,7 @@ def _one_core_per_worker() -> None:
 
     torch and OpenMP would otherwise start as many threads as there are cores in every worker, and in every
     `dvc repro` a worker runs (they inherit the environment), so two workers would run four threads on two
-    cores (docs/benchmarks.md, "Oversubscription"). A thread count the caller set is kept.
+    cores (docs/benchmarks.md, "Oversubscription"; bench/threads.sh). A thread count the caller set is kept.
     """
     workers = int(os.environ.get("PYTEST_XDIST_WORKER_COUNT", "1"))
     if workers <= 1:
