@@ -23,6 +23,11 @@ from conftest import ROOT
 from test_train import CFG, _params, _run, _world
 
 
+def by_chunks(store, rows, fn, chunk: int) -> np.ndarray:
+    """A method's maps-to-descriptors function over a traversal's rows, `chunk` maps at a time, with no cache."""
+    return np.concatenate([fn(store.read(rows[a:a + chunk])) for a in range(0, len(rows), chunk)])
+
+
 def test_pooling_by_hand():
     maps = np.zeros((1, 2, 2, 2), dtype=np.float32)
     maps[0, 0] = [[1, 3], [0, 0]]  # channel 0
@@ -134,7 +139,7 @@ def test_evaluation_and_report_from_saved_results(tmp_path):
         assert r.validation == pytest.approx(evaluate.validate(m, ctx, val_pair, (1, 5, 10)))
     for m in methods[2:4]:  # the PCA codes made once for the PCA kinds: the descriptors map_fn gives, exactly
         made = descriptors.descriptors(m, ctx, pair.database).values
-        direct = descriptors._chunked(stores["day"], stores["day"].rows(pair.database.images), descriptors.map_fn(m, ctx), ctx.chunk)
+        direct = by_chunks(stores["day"], stores["day"].rows(pair.database.images), descriptors.map_fn(m, ctx), ctx.chunk)
         np.testing.assert_array_equal(made, search.l2_normalise(direct))
     evaluate.write_results(pair, results, missing, tmp_path / "eval" / pair.name, tmp_path / "plots" / pair.name,
                     tmp_path / "metrics.json", plan=plan, validation=validation, validation_pair=val_pair)
@@ -290,7 +295,7 @@ def test_a_whitened_caes_codes_and_a_pairs_gram_root_are_made_once_and_are_what_
     for m in (cae, *white):
         for trav in (pair.database, pair.query):
             store = stores[trav.name]
-            alone = descriptors._chunked(store, store.rows(trav.images), descriptors.map_fn(m, ctx), 3)
+            alone = by_chunks(store, store.rows(trav.images), descriptors.map_fn(m, ctx), 3)
             np.testing.assert_array_equal(descriptors.descriptors(m, ctx, trav).values, search.l2_normalise(alone), err_msg=f"{m.name} {trav.name}")
     assert sorted(k[1] for k in ctx.cae_codes) == ["day", "night"]  # one encoding per traversal, for three methods
     for dim in (512, 1024):  # more dimensions than the pair has maps: projected together
