@@ -30,7 +30,10 @@ LONGEST_FIRST = ("test_real_config.py", "test_paper_config.py", "test_pipeline.p
                  "test_reliability.py", "test_degrade.py")
 
 
-def _one_core_per_worker() -> None:
+THREAD_VARIABLES = ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS")  # read by subprocesses at start
+
+
+def share_cores_between_workers() -> None:
     """Give each pytest-xdist worker its share of the cores (two workers on two cores: one thread each).
 
     torch and OpenMP would otherwise start as many threads as there are cores in every worker, and in every
@@ -41,12 +44,12 @@ def _one_core_per_worker() -> None:
     if workers <= 1:
         return
     threads = str(max(1, (os.cpu_count() or 1) // workers))
-    for name in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS"):
+    for name in THREAD_VARIABLES:
         os.environ.setdefault(name, threads)
     torch.set_num_threads(int(os.environ["OMP_NUM_THREADS"]))
 
 
-_one_core_per_worker()
+share_cores_between_workers()
 
 
 def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:

@@ -5,9 +5,7 @@ import pytest
 import torch
 
 import conftest
-from conftest import LONGEST_FIRST, ROOT
-
-THREAD_VARIABLES = ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS")
+from conftest import LONGEST_FIRST, ROOT, THREAD_VARIABLES
 
 
 def test_the_longest_first_order_names_modules_that_exist():
@@ -31,7 +29,7 @@ def test_each_worker_gets_its_share_of_the_cores(monkeypatch, torch_threads, wor
     for name in THREAD_VARIABLES:
         monkeypatch.delenv(name, raising=False)
     monkeypatch.setattr(os, "cpu_count", lambda: cores)
-    conftest._one_core_per_worker()
+    conftest.share_cores_between_workers()
     assert [os.environ.get(name) for name in THREAD_VARIABLES] == [threads] * 3
     if threads is not None:
         assert torch.get_num_threads() == int(threads)
@@ -41,5 +39,5 @@ def test_a_thread_count_the_caller_set_is_kept(monkeypatch, torch_threads):
     monkeypatch.setenv("PYTEST_XDIST_WORKER_COUNT", "2")
     monkeypatch.setenv("OMP_NUM_THREADS", "2")
     monkeypatch.setattr(os, "cpu_count", lambda: 2)
-    conftest._one_core_per_worker()
+    conftest.share_cores_between_workers()
     assert os.environ["OMP_NUM_THREADS"] == "2" and torch.get_num_threads() == 2
