@@ -88,6 +88,12 @@ def test_start_takes_a_checkpoint_that_left_the_tree_from_gits_history(repo):
     torch.save(state(9), here / "state.pt")  # the worktree's own, further on: a second start leaves it
     longrun.start(run, root)
     assert torch.load(here / "state.pt", weights_only=True)["epoch"] == 9
+    torch.save(state(5), here / "state.pt")  # restored and not trained further: saving it is no new piece
+    longrun.save(run, root)
+    assert len(longrun.read_pieces(run / "pieces.csv")) == 1 and not (run / "models").exists()
+    torch.save(state(7), here / "state.pt")  # trained on: a piece from the recorded epoch on
+    longrun.save(run, root)
+    assert longrun.read_pieces(run / "pieces.csv")[["from_epoch", "to_epoch"]].values.tolist() == [[1, 5], [6, 7]]
     (run / "pieces.csv").write_text((run / "pieces.csv").read_text() + "2026-12-20,never_saved_s43,1,2,5.0,abc1234,m\n")
     with pytest.raises(longrun.LongRunError, match="names never_saved_s43, but git's history holds no"):
         longrun.start(run, root)

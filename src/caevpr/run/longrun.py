@@ -186,9 +186,10 @@ def read_pieces(path: Path) -> pd.DataFrame:
 
 
 def save(run: str | Path, root: str | Path = ".") -> pd.DataFrame:
-    """Copy each of the worktree's checkpoints that is further on than the saved one into `runs/<name>/models/`
-    and add a row per CAE to pieces.csv (epochs, seconds, this machine, the worktree's commit). Returns the
-    run's progress, one row per CAE."""
+    """Copy each of the worktree's checkpoints that is further on than the saved one (or than pieces.csv records:
+    a published CAE's checkpoints leave the tree, its pieces stay) into `runs/<name>/models/` and add a row per CAE
+    to pieces.csv (epochs, seconds, this machine, the worktree's commit). Returns the run's progress, one row per
+    CAE."""
     root, run = Path(root).resolve(), Path(run).resolve()
     tree = root / ".runs" / run.name
     if not tree.is_dir():
@@ -196,13 +197,14 @@ def save(run: str | Path, root: str | Path = ".") -> pd.DataFrame:
     pieces_file = run / "pieces.csv"
     pieces = read_pieces(pieces_file) if pieces_file.is_file() else pd.DataFrame()
     commit = git_state(tree)["commit"]
+    recorded = pieces.groupby("config")["to_epoch"].max().to_dict() if len(pieces) else {}
     rows, progress = [], []
     for here in sorted((tree / MODELS).glob("*/")):
         now = Progress.of(here)
         if now is None:
             continue
         before = Progress.of(run / "models" / here.name)
-        after = before.epoch if before else 0
+        after = max(before.epoch if before else 0, recorded.get(here.name, 0))
         if now.epoch > after:
             _copy([here / f for f in SAVED if (here / f).is_file()], run / "models" / here.name)
             rows.append({"date": date.today().isoformat(), "config": now.config, "from_epoch": after + 1,
