@@ -298,6 +298,12 @@ def test_a_whitened_caes_codes_and_a_pairs_gram_root_are_made_once_and_are_what_
             alone = by_chunks(store, store.rows(trav.images), descriptors.map_fn(m, ctx), 3)
             np.testing.assert_array_equal(descriptors.descriptors(m, ctx, trav).values, search.l2_normalise(alone), err_msg=f"{m.name} {trav.name}")
     assert sorted(k[1] for k in ctx.cae_codes) == ["day", "night"]  # one encoding per traversal, for three methods
+    before = {t.name: descriptors.descriptors(white[0], ctx, t).values for t in (pair.database, pair.query)}
+    monkeypatch.setattr(descriptors, "CAE_CODES_BYTES", 1)  # over its budget the cache keeps the newest only
+    ctx.cae_codes.clear()
+    for trav in (pair.database, pair.query):
+        np.testing.assert_array_equal(descriptors.descriptors(white[0], ctx, trav).values, before[trav.name])
+        assert [k[1] for k in ctx.cae_codes] == [trav.name]
     for dim in (512, 1024):  # more dimensions than the pair has maps: projected together
         db, q = evaluate.pair_descriptors(MT.Method("rp", "synthetic", dim, config=str(dim)), ctx, pair)
         parts = [(stores[t.name], stores[t.name].rows(t.images)) for t in (pair.database, pair.query)]

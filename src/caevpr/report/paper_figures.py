@@ -56,7 +56,7 @@ def figure5(results: dict[str, PairResults], title: str) -> plt.Figure:
         ax.set_title(r.label, fontsize=9)
         ax.set_ylim(0, 1.02)
     axes[0, 0].set_ylabel("AP")
-    handles, labels = {}, {}
+    handles = {}
     for ax in axes[0]:  # every entry once, from whichever pair has it
         for h, lab in zip(*ax.get_legend_handles_labels()):
             handles.setdefault(lab, h)

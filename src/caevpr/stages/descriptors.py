@@ -35,7 +35,8 @@ class Context:
     # whitening and the regularised one scale the same projection, the costly part for a long map
     pca_codes: dict[tuple, np.ndarray] = field(default_factory=dict)
     # a whitened CAE's codes, (config, traversal, images) -> its chunks' (n, dim) codes: the CAE's method and its
-    # whitenings (`cae_whiten`) describe the same traversals with the same encoder
+    # whitenings (`cae_whiten`) describe the same traversals with the same encoder; the oldest are dropped beyond
+    # CAE_CODES_BYTES (`_cae_chunks`)
     cae_codes: dict[tuple, list[np.ndarray]] = field(default_factory=dict)
     # the Gram root of the pair projected last, (backbone, database, images, query, images) -> (N, N): every
     # random projection of one pair's maps samples from it (evaluate.pair_descriptors)
@@ -68,8 +69,8 @@ def map_fn(method: Method, ctx: Context) -> Callable[[np.ndarray], np.ndarray]:
         device = next(model.parameters()).device
         return lambda m: model.describe(torch.from_numpy(m).float().to(device)).cpu().numpy()
     if method.kind == "cae_whiten":
-        codes, pca = map_fn(Method("cae", method.backbone, 0, config=method.cae_config), ctx), ctx.pcas[("cae", method.config)]
-        return lambda m: pca.project(codes(m), whiten=True).astype(np.float32)
+        codes, whiten = map_fn(Method("cae", method.backbone, 0, config=method.cae_config), ctx), _whitening(method, ctx)
+        return lambda m: whiten(codes(m))
     if method.kind == "netvlad":
         pca = ctx.pcas[("vgg16", "netvlad")]
         return lambda m: pca.project(ctx.netvlad(torch.from_numpy(m).float()).numpy(), whiten=True)
@@ -96,9 +97,18 @@ def descriptors(method: Method, ctx: Context, traversal) -> search.Descriptors:
         chunks = _cae_chunks(method, ctx, store, rows, traversal)
         if method.kind == "cae":
             return search.InMemory(np.concatenate(chunks))
-        pca = ctx.pcas[("cae", method.config)]
-        return search.InMemory(np.concatenate([pca.project(c, whiten=True).astype(np.float32) for c in chunks]))
+        return search.InMemory(np.concatenate([_whitening(method, ctx)(c) for c in chunks]))
     return search.InMemory(_chunked(store, rows, map_fn(method, ctx), CHUNK.get(method.kind, ctx.chunk)))
+
+
+def _whitening(method: Method, ctx: Context) -> Callable[[np.ndarray], np.ndarray]:
+    """A `cae_whiten` method's step from its CAE's codes to its descriptors (float32), in `map_fn` and in the cached
+    path of `descriptors` alike."""
+    pca = ctx.pcas[("cae", method.config)]
+    return lambda codes: pca.project(codes, whiten=True).astype(np.float32)
+
+
+CAE_CODES_BYTES = 4 << 30  # Context.cae_codes keeps at most this much (the real AlexNet run's nine CAEs: about 0.7 GB)
 
 
 def _cae_of(method: Method) -> str:
@@ -112,6 +122,8 @@ def _cae_chunks(method: Method, ctx: Context, store: FeatureStore, rows: np.ndar
     if key not in ctx.cae_codes:
         codes, chunk = map_fn(Method("cae", method.backbone, 0, config=key[0]), ctx), CHUNK["cae"]
         ctx.cae_codes[key] = [codes(store.read(rows[a:a + chunk])) for a in range(0, len(rows), chunk)]
+        while sum(c.nbytes for v in ctx.cae_codes.values() for c in v) > CAE_CODES_BYTES and len(ctx.cae_codes) > 1:
+            del ctx.cae_codes[next(iter(ctx.cae_codes))]  # the oldest first: encoded again if asked for again
     return ctx.cae_codes[key]
 
 
