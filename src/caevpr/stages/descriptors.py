@@ -108,7 +108,7 @@ def _whitening(method: Method, ctx: Context) -> Callable[[np.ndarray], np.ndarra
     return lambda codes: pca.project(codes, whiten=True).astype(np.float32)
 
 
-CAE_CODES_BYTES = 4 << 30  # Context.cae_codes keeps at most this much (the real AlexNet run's nine CAEs: about 0.7 GB)
+CAE_CODES_BYTES = 4 << 30  # Context.cae_codes keeps at most this much (the real AlexNet run's seven c1 CAEs: about 0.7 GB)
 
 
 def _cae_of(method: Method) -> str:
