@@ -63,6 +63,53 @@ def test_every_link_and_named_path_of_the_docs_exists(doc):
     assert not missing, f"{doc.relative_to(ROOT)} names what does not exist: {missing}"
 
 
+IMPORT = re.compile(r"^\s*from (caevpr[\w.]*) import ([\w, ]+)$|`(caevpr\.[\w.]+)`", re.M)
+
+
+def _named_objects(text: str):
+    """The package's objects a text names: `from caevpr.x import a, b` in its code and `caevpr.x.y` in backticks."""
+    for m in IMPORT.finditer(text):
+        if m.group(3):
+            yield m.group(3)
+        else:
+            yield from (f"{m.group(1)}.{name.strip()}" for name in m.group(2).split(","))
+
+
+def _resolves(dotted: str) -> bool:
+    """Whether `dotted` is a module of the package or a name in one (the longest importable prefix, then getattr)."""
+    import importlib
+
+    parts = dotted.split(".")
+    for cut in range(len(parts), 0, -1):
+        try:
+            obj = importlib.import_module(".".join(parts[:cut]))
+        except ModuleNotFoundError:
+            continue
+        try:
+            for name in parts[cut:]:
+                obj = getattr(obj, name)
+        except AttributeError:
+            return False
+        return True
+    return False
+
+
+@pytest.mark.parametrize("doc", DOCS, ids=lambda p: p.relative_to(ROOT).as_posix())
+def test_every_module_and_function_the_docs_name_exists(doc):
+    """A doc's code must run as written: a module moved into a subpackage leaves its old import behind otherwise."""
+    missing = [name for name in _named_objects(doc.read_text()) if not _resolves(name)]
+    assert not missing, f"{doc.relative_to(ROOT)} names what the package does not have: {missing}"
+
+
+def test_the_import_check_catches_a_moved_module():
+    text = "```python\nfrom caevpr.export import prepare\nfrom caevpr.release.onnx import prepare, nothing\n```\n" \
+           "and `caevpr.release.modelcard.read`"
+    found = list(_named_objects(text))
+    assert found == ["caevpr.export.prepare", "caevpr.release.onnx.prepare", "caevpr.release.onnx.nothing",
+                     "caevpr.release.modelcard.read"]
+    assert [_resolves(n) for n in found] == [False, True, False, True]
+
+
 def test_the_link_check_catches_a_broken_link_and_a_missing_script():
     text = "see [the docs](docs/nowhere.md), `bench/nothing.py` and [ok](https://example.org) `src/caevpr/models/cae.py`"
     found = list(_named_paths(text))
