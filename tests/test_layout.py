@@ -1,4 +1,5 @@
 """The house: notebooks committed clean, and docs whose links resolve (the imports: test_architecture.py)."""
+import importlib
 import json
 import re
 import shutil
@@ -77,13 +78,14 @@ def _named_objects(text: str):
 
 def _resolves(dotted: str) -> bool:
     """Whether `dotted` is a module of the package or a name in one (the longest importable prefix, then getattr)."""
-    import importlib
-
     parts = dotted.split(".")
     for cut in range(len(parts), 0, -1):
+        module = ".".join(parts[:cut])
         try:
-            obj = importlib.import_module(".".join(parts[:cut]))
-        except ModuleNotFoundError:
+            obj = importlib.import_module(module)
+        except ModuleNotFoundError as err:
+            if not (err.name and f"{module}.".startswith(f"{err.name}.")):
+                raise  # the module is there but needs something missing: say that, not "the docs are wrong"
             continue
         try:
             for name in parts[cut:]:
