@@ -103,6 +103,20 @@ def test_every_module_and_function_the_docs_name_exists(doc):
     assert not missing, f"{doc.relative_to(ROOT)} names what the package does not have: {missing}"
 
 
+def _markdown(notebook: Path) -> str:
+    return "\n\n".join("".join(c["source"]) for c in json.loads(notebook.read_text())["cells"] if c["cell_type"] == "markdown")
+
+
+@pytest.mark.parametrize("path", NOTEBOOKS, ids=lambda p: p.name)
+def test_every_path_and_module_a_stage_notebook_names_exists(path):
+    """The notebooks' own text points readers at the code (it named src/caevpr/cae.py long after it moved)."""
+    text = _markdown(path)
+    missing = [f"{kind} {target}" for kind, target in _named_paths(text)
+               if not ((path.parent if kind == "link" else ROOT) / target.partition("#")[0]).exists()]
+    missing += [name for name in _named_objects(text) if not _resolves(name)]
+    assert not missing, f"{path.relative_to(ROOT)} names what does not exist: {missing}"
+
+
 def test_the_import_check_catches_a_moved_module():
     text = "```python\nfrom caevpr.export import prepare\nfrom caevpr.release.onnx import prepare, nothing\n```\n" \
            "and `caevpr.release.modelcard.read`"

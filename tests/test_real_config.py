@@ -143,3 +143,18 @@ def test_every_cause_of_a_difference_from_the_paper_is_measured(repo):
     assert "mean of 3 seeds" in t[t["cause"] == "recipe"]["A"].iloc[0]
     thumbs = json.loads((repo / f"data/features/{BACKBONE}-480x640/night_right_64x32/index.json").read_text())
     assert thumbs["degrade"] == "grayscale 64x32"
+
+
+def test_the_dimensions_capped_at_the_rank_are_one_file_on_disk(repo):
+    """Every PCA dimension above the rank of the 100 training maps is the same fit (a 480x640 AlexNet one is
+    ~230 MB): one file under several names (baselines.same_fit), not copies of it, which filled a CI disk."""
+    from caevpr.models.pca import PCAModel
+
+    files = sorted((repo / "data/baselines" / BACKBONE).glob("pca-*.npz"))
+    by_components: dict[int, set[int]] = {}
+    for f in files:
+        by_components.setdefault(PCAModel.load(f).dim, set()).add(f.stat().st_ino)
+    capped = [f for f in files if PCAModel.load(f).dim == max(by_components)]
+    assert len(capped) >= 3, [f.name for f in files]  # 16-16-16, 16-16-4 and 16-16-64 codes are longer than the rank
+    assert all(len(inodes) == 1 for inodes in by_components.values()), by_components
+    assert len({f.stat().st_ino for f in files}) == len(by_components)

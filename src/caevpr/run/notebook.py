@@ -4,7 +4,7 @@ Used by every stage in dvc.yaml: `python -m caevpr.run.notebook notebooks/01_spl
 The rendered notebook is written under a temporary name and renamed only when it ran to the end, so a
 failed run never leaves a report that looks complete (papermill keeps the failed copy as *.failed.ipynb).
 Beside it, `reports/provenance/<notebook>.json` records the commit, the package versions and the device that
-ran it (`provenance`) (a DVC output, so dvc.lock tracks it; no timestamps, so two runs of one commit on one machine give the
+ran it (`provenance`; a DVC output, so dvc.lock tracks it; no timestamps, so two runs of one commit on one machine give the
 same bytes).
 Every stage notebook starts with `notebook.setup()`, so it also runs cell by cell in JupyterLab, whose kernels
 start in `notebooks/`: paths are resolved from the repository root, as under DVC.
@@ -12,7 +12,6 @@ start in `notebooks/`: paths are resolved from the repository root, as under DVC
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import shutil
 import subprocess
@@ -104,7 +103,7 @@ def start_provenance() -> subprocess.Popen:
 def finish_provenance(recording: subprocess.Popen) -> str:
     out, err = recording.communicate()
     if recording.returncode != 0:
-        raise RuntimeError(f"recording the stage's provenance failed (python -m caevpr.run.provenance):\n{err}")
+        raise RuntimeError(f"recording the stage's provenance failed (python -m {provenance.__name__}):\n{err}")
     return out
 
 

@@ -3,6 +3,7 @@ for (and NetVLAD's), fitted once and saved for the evaluation; and the PCA of a 
 the train stage saves beside it for the whitened-code method."""
 from __future__ import annotations
 
+import os
 import shutil
 import time
 from pathlib import Path
@@ -41,6 +42,18 @@ def code_whitening(model, maps, folder: str | Path) -> PCAModel:
     return pca
 
 
+def same_fit(fitted: Path, path: Path) -> None:
+    """`path` as a second name of the file `fitted` (a hard link; a copy where the filesystem has none). A PCA
+    of a VGG16 or 480x640 AlexNet map is hundreds of MB to GB, and every dimension above the rank is the same fit:
+    copies of it filled a CI machine's disk. Both names are only ever replaced whole (`atomic_write`), never
+    written in place, so the two cannot drift apart."""
+    with atomic_write(path) as tmp:
+        try:
+            os.link(fitted, tmp)
+        except OSError:
+            shutil.copyfile(fitted, tmp)
+
+
 def fit_all(P, split, features_dir: str | Path, out: str | Path) -> "pd.DataFrame":
     """The baselines stage: a PCA per cached backbone and per `evaluate.pca_dims`, fitted on the training
     region's maps (never validation or test), saved as `<out>/<backbone>/pca-<dim>.npz`."""
@@ -65,8 +78,7 @@ def fit_all(P, split, features_dir: str | Path, out: str | Path) -> "pd.DataFram
             key, path = (min(dim, pca_rank(len(maps))), transform is None), pca_path(out, bp.name, name)
             started = time.perf_counter()
             if key in fitted:
-                with atomic_write(path) as tmp:
-                    shutil.copyfile(fitted[key][1], tmp)
+                same_fit(fitted[key][1], path)
             else:
                 fitted[key] = (fit_pca(maps, dim, out=path, transform=transform), path)
             pca = fitted[key][0]

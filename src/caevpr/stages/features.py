@@ -20,8 +20,6 @@ def build(features_params, split, root: str | Path, part: tuple[int, int] | None
     images; anything else under `root` is removed. Returns one row per store: what it holds and how long
     this run took for it (about 0 s when a complete store was reused). With `part` = (i, n), only that share
     of every store is computed (see `extract`) and nothing is published or removed."""
-    import pandas as pd
-
     from ..models.backbones import load_backbone
 
     fp, rows, keep = features_params, [], []
