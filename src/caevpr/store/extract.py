@@ -249,15 +249,20 @@ def _write_batch(fh, at: int, maps: np.ndarray) -> None:
 
 @contextmanager
 def _locked(path: Path):
-    """An exclusive lock beside the store at `path`, held by one process at a time."""
+    """An exclusive lock beside the store at `path`, held by one process at a time. The lock file is opened
+    read-only (flock needs no write access): once DVC has cached the stage's outputs it is a read-only hard
+    link into DVC's cache (.dvc/config: cache.type hardlink), which must never be opened for writing."""
     lock = path.with_name(f".{path.name}.lock")
     lock.parent.mkdir(parents=True, exist_ok=True)
-    with lock.open("a") as fh:
-        fcntl.flock(fh, fcntl.LOCK_EX)
+    fd = os.open(lock, os.O_RDONLY | os.O_CREAT, 0o644)
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX)
         try:
             yield
         finally:
-            fcntl.flock(fh, fcntl.LOCK_UN)
+            fcntl.flock(fd, fcntl.LOCK_UN)
+    finally:
+        os.close(fd)
 
 
 def _done(partial: Path, n_batches: int) -> np.ndarray:
