@@ -52,6 +52,29 @@ def share_cores_between_workers() -> None:
 share_cores_between_workers()
 
 
+# The suite's peak disk in pytest's folders (the miniatures' copied repositories, their outputs and DVC caches),
+# measured with bench/suite.sh (docs/benchmarks.md, "The test suite"), rounded up. CAEVPR_TEST_NEED_MB overrides it.
+NEED_MB = 4000
+
+
+def pytest_sessionstart(session: pytest.Session) -> None:
+    """Stop at once, in one line, on a disk without room for the suite's peak: a full disk otherwise surfaces
+    minutes in as a stage's write error in whichever miniatures are running (CI at 024f4f6: 11 errors)."""
+    if hasattr(session.config, "workerinput"):  # a pytest-xdist worker: the controller has checked
+        return
+    import tempfile
+
+    from caevpr.run.atomic import free_bytes
+
+    folder = Path(session.config.option.basetemp or tempfile.gettempdir())
+    need = int(os.environ.get("CAEVPR_TEST_NEED_MB", NEED_MB))
+    free = free_bytes(folder) // 2**20
+    if free < need:
+        pytest.exit(f"{folder.absolute()} has {free} MB free; the test suite needs about {need} MB there at its peak "
+                    "(docs/benchmarks.md#the-test-suite). Free some space, or point pytest elsewhere with --basetemp",
+                    returncode=1)
+
+
 def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
     """Run the modules of LONGEST_FIRST first, in that order; the others after them as collected."""
     def rank(item: pytest.Item) -> int:

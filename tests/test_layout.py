@@ -1,9 +1,11 @@
 """The house: notebooks committed clean, and docs whose links resolve (the imports: test_architecture.py)."""
 import importlib
 import json
+import os
 import re
 import shutil
 import subprocess
+import sys
 from pathlib import Path
 
 import pytest
@@ -160,6 +162,18 @@ def test_setup_refuses_a_disk_without_room_for_the_environment_and_names_the_fol
     assert run.returncode == 1, run.stdout + run.stderr
     assert f"{tmp_path} has " in run.stderr and "MB free" in run.stderr and "needs about 1000000000 MB" in run.stderr
     assert not (tmp_path / ".venv").exists()
+
+
+def test_the_suite_refuses_a_disk_without_room_for_its_peak_and_names_the_folder(tmp_path):
+    """conftest.pytest_sessionstart: a disk without room for the miniatures stops the suite before any test, in one
+    line naming the folder, what it has and what it needs (not a stage's write error minutes in)."""
+    run = subprocess.run([sys.executable, "-m", "pytest", "-n", "2", f"--basetemp={tmp_path / 'base'}",
+                          "tests/test_layout.py::test_the_readme_is_a_front_door"], cwd=ROOT, capture_output=True,
+                         text=True, env={**os.environ, "CAEVPR_TEST_NEED_MB": "1000000000"}, timeout=120)
+    assert run.returncode == 1, run.stdout + run.stderr
+    out = run.stdout + run.stderr
+    assert f"{tmp_path / 'base'} has " in out and "MB free" in out and "needs about 1000000000 MB" in out, out
+    assert "passed" not in out.splitlines()[-1]
 
 
 def test_the_table_3_shown_in_docs_results_is_the_published_run_file():
