@@ -52,9 +52,10 @@ def share_cores_between_workers() -> None:
 share_cores_between_workers()
 
 
-# The suite's peak disk in pytest's folders (the miniatures' copied repositories, their outputs and DVC caches),
-# measured with bench/suite.sh (docs/benchmarks.md, "The test suite"), rounded up. CAEVPR_TEST_NEED_MB overrides it.
-NEED_MB = 4000
+# The suite's peak disk in pytest's folders (the miniatures' copied repositories, their outputs and DVC caches):
+# 2661 MB, sampled every 5 s in the CI check of 580b420 (docs/benchmarks.md, "The test suite"), rounded up.
+# bench/suite.sh prints it for two commits. CAEVPR_TEST_NEED_MB overrides it.
+NEED_MB = 3000
 
 
 def pytest_sessionstart(session: pytest.Session) -> None:
