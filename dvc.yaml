@@ -159,9 +159,11 @@ stages:
       - src/caevpr/models/pca.py
       - src/caevpr/models/pooling.py
       - src/caevpr/store/checkpoints.py
+      - src/caevpr/store/extract.py       # a recipe with jitter makes its colour-jittered copies while it trains
       - src/caevpr/store/features.py
       - src/caevpr/store/mapsets.py
       - src/caevpr/stages/baselines.py
+      - src/caevpr/stages/features.py
       - src/caevpr/stages/methods.py
       - src/caevpr/stages/params.py
       - src/caevpr/stages/train.py
@@ -318,6 +320,7 @@ stages:
         - src/caevpr/store/checkpoints.py
         - src/caevpr/store/features.py
         - src/caevpr/store/mapsets.py
+        - src/caevpr/store/scores.py
         - src/caevpr/stages/descriptors.py
         - src/caevpr/stages/evaluate.py
         - src/caevpr/stages/methods.py
@@ -337,6 +340,9 @@ stages:
         - train.extra
         - train.recipes
       outs:
+        - data/scores/${item.database}__${item.query}:
+            cache: false
+            persist: true         # each method's scores, saved as computed: a stopped evaluation resumes method by method
         - reports/eval/${item.database}__${item.query}:
             cache: false
         - reports/05_evaluate_${item.database}__${item.query}.ipynb:

@@ -53,7 +53,7 @@ features:                    # backbone maps of every image the split uses, cach
   fast: true                 # channels_last + bf16 autocast where the CPU/GPU has bf16 (false: fp32)
   compile: true              # fp32 on the CPU: torch.compile the backbone, one image at a time (EfficientNet-Lite0 5.2x in bench/features.py; needs g++)
   device: auto               # cuda when visible, else cpu
-  jitter_copies: 0           # k > 0: also cache k colour-jittered copies of every training image (authors' code; not the paper)
+  jitter_copies: 0           # k > 0: a recipe with jitter trains on k colour-jittered copies of every training image (authors' code; not the paper)
   backbones:                 # name: vgg16 | alexnet | alexnet_matconvnet | efficientnet_lite0/1/2
     - {name: efficientnet_lite0, weights: imagenet}   # real ImageNet weights from PyPI: the offline default
 

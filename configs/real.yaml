@@ -77,7 +77,7 @@ features:
   fast: true                 # bf16 autocast where the CPU/GPU has bf16 (false: fp32)
   compile: true              # fp32 on the CPU: torch.compile the backbone (AlexNet 1.3x in bench/features.py; needs g++)
   device: auto
-  jitter_copies: 4           # colour-jittered copies of each training image, for the authors' recipe (train.recipes): 4 x 1.95 GB
+  jitter_copies: 4           # colour-jittered copies of each training image, for the authors' recipe (train.recipes): 4 x 1.95 GB while it trains
   backbones:                 # the real ImageNet AlexNet, in the layer order it was trained in (docs/method.md)
     - {name: alexnet_caffenet, weights: ../shared/weights/alexnet_imagenet_uoguelph}
 

@@ -312,6 +312,63 @@ def test_a_whitened_caes_codes_and_a_pairs_gram_root_are_made_once_and_are_what_
     assert len(ctx.gram_roots) == 1
 
 
+def test_a_methods_saved_scores_are_taken_up_for_its_identity_only(tmp_path, monkeypatch):
+    """store/scores.py: a method scored with `saved` is written there at once and taken up by the next evaluation
+    (the same results, not scored again); another CAE's weights or another ground truth scores it afresh, as does
+    a piece cut short on disk; a method with no record of what it was made from (NetVLAD) is never saved."""
+    from dataclasses import replace
+
+    from caevpr.store import scores
+
+    _run(tmp_path, "model", _params(epochs=1))
+    split, stores = _world(tmp_path / "again")
+    pair, val_pair = split.pair("day", "night", "test"), split.validation_pair("day", "night")
+    ctx = descriptors.Context(stores={"synthetic": stores})
+    maps = mapsets.region_set(split, stores, "train")
+    ctx.pcas[("synthetic", 4)] = pca.fit_pca(maps, 4)
+    ctx.caes[CFG.name] = checkpoints.load_model(tmp_path / "model" / checkpoints.LAST, stores["day"].shape[1:])
+    methods = [MT.Method("raw", "synthetic", 8 * 16 * 12), MT.Method("pca_whiten", "synthetic", 4, config="4"),
+               MT.Method("cae", "synthetic", 4, config=CFG.name)]
+    ctx.made_from = {"raw synthetic": {}, "pca_whiten synthetic 4": {"training maps": maps.fingerprint(), "asked": 4, "components": 4},
+                     methods[2].name: {"weights": scores.weights_digest(ctx.caes[CFG.name])}}
+    folder = tmp_path / "scores" / pair.name
+    scored = []
+    real_score = evaluate._score
+    monkeypatch.setattr(evaluate, "_score", lambda m, *a: scored.append(m.name) or real_score(m, *a))
+    run = lambda p=pair: [evaluate.evaluate_method(m, ctx, p, (1, 5), keep=3, bins=20, validation_pair=val_pair, saved=folder)
+                          for m in methods]  # noqa: E731
+    first = run()
+    assert scored == [m.name for m in methods] and sorted(f.name for f in folder.glob("*.npz")) == sorted(
+        scores.key_of(m.name) + ".npz" for m in methods)
+    assert not any(r.computed["taken up"] for r in first) and all(r.computed["machine"] for r in first)
+    scored.clear()
+    again = run()
+    assert scored == [] and all(r.computed["taken up"] for r in again)
+    for a, b in zip(first, again):  # exactly what was scored: every array and value
+        assert a.recall == b.recall and a.validation == b.validation and a.pr.ap == b.pr.ap and a.pr.n_correct == b.pr.n_correct
+        for x, y in ((a.first_correct, b.first_correct), (a.pr.precision, b.pr.precision), (a.pr.thresholds, b.pr.thresholds),
+                     (a.distances.true_counts, b.distances.true_counts), (a.neighbours.index, b.neighbours.index),
+                     (a.neighbours.similarity, b.neighbours.similarity)):
+            np.testing.assert_array_equal(x, y)
+        assert b.distances.gap == a.distances.gap and b.summary() == a.summary()
+
+    with torch.no_grad():  # another CAE: its record (load_context's weights digest) changes, and so does its piece
+        next(ctx.caes[CFG.name].parameters()).add_(0.5)
+    ctx.made_from[methods[2].name] = {"weights": scores.weights_digest(ctx.caes[CFG.name])}
+    run()
+    assert scored == [methods[2].name]
+    scored.clear()
+    fewer = replace(pair, positives=tuple(p[:1] for p in pair.positives))  # another ground truth: every method again
+    run(fewer)
+    assert scored == [m.name for m in methods]
+    scored.clear()
+    piece = scores.path_of(folder, scores.key_of("raw synthetic"))
+    piece.write_bytes(piece.read_bytes()[:100])  # cut short: scored again and replaced whole
+    run(fewer)
+    assert scored == ["raw synthetic"] and scores.load(folder, scores.key_of("raw synthetic"), evaluate.score_identity(
+        methods[0], ctx, fewer, (1, 5), 3, 20, val_pair)) is not None
+    assert evaluate.score_identity(MT.Method("netvlad", "vgg16", 4096), ctx, pair, (1, 5), 3, 20) is None
+
 def test_every_seed_of_a_configuration_is_its_own_method_of_one_group():
     from caevpr.stages import params
 

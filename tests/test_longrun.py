@@ -163,3 +163,25 @@ def test_each_committed_long_run_makes_valid_params(run, tmp_path, monkeypatch):
     for key, value in spec["set"].items():
         section, name = key.split(".")
         assert getattr(getattr(P, section), name) == value, key
+
+
+def test_save_and_start_carry_each_methods_saved_scores(repo):
+    """The evaluation's pieces (store/scores.py) travel like checkpoints: `save` copies the worktree's new or
+    changed ones to runs/<name>/scores/<pair>/, `start` puts the saved ones back where the worktree lacks them."""
+    root, run = repo
+    tree = longrun.start(run, root)
+    pair = tree / "data" / "scores" / "summer__winter"
+    pair.mkdir(parents=True)
+    (pair / "raw_alexnet.npz").write_bytes(b"one")
+    longrun.save(run, root)
+    saved = run / "scores" / "summer__winter" / "raw_alexnet.npz"
+    assert saved.read_bytes() == b"one"
+    (pair / "raw_alexnet.npz").write_bytes(b"two")  # scored again (its identity changed): the new bytes are saved
+    (pair / "gem_alexnet.npz").write_bytes(b"three")
+    longrun.save(run, root)
+    assert saved.read_bytes() == b"two" and (saved.parent / "gem_alexnet.npz").read_bytes() == b"three"
+    (pair / "raw_alexnet.npz").unlink()  # a fresh worktree: the saved scores come back, the worktree's are kept
+    (pair / "gem_alexnet.npz").write_bytes(b"four")
+    longrun.start(run, root)
+    assert (pair / "raw_alexnet.npz").read_bytes() == b"two"
+    assert (pair / "gem_alexnet.npz").read_bytes() == b"four"

@@ -151,10 +151,11 @@ def test_the_dimensions_capped_at_the_rank_are_one_file_on_disk(repo):
     from caevpr.models.pca import PCAModel
 
     files = sorted((repo / "data/baselines" / BACKBONE).glob("pca-*.npz"))
+    dims = {f: PCAModel.load(f).dim for f in files}  # each file read once
     by_components: dict[int, set[int]] = {}
     for f in files:
-        by_components.setdefault(PCAModel.load(f).dim, set()).add(f.stat().st_ino)
-    capped = [f for f in files if PCAModel.load(f).dim == max(by_components)]
+        by_components.setdefault(dims[f], set()).add(f.stat().st_ino)
+    capped = [f for f in files if dims[f] == max(by_components)]
     assert len(capped) >= 3, [f.name for f in files]  # 16-16-16, 16-16-4 and 16-16-64 codes are longer than the rank
     assert all(len(inodes) == 1 for inodes in by_components.values()), by_components
     assert len({f.stat().st_ino for f in files}) == len(by_components)

@@ -246,6 +246,41 @@ def test_a_recipe_with_jitter_trains_on_the_drawn_copies_and_resumes_to_the_same
     assert whole.summary["train_loss"] != plain.summary["train_loss"]
 
 
+
+def test_a_jitter_recipe_makes_its_copies_only_while_it_trains_and_reloads_without_them(tmp_path):
+    """train.DeferredJitter: the copies' planned identities give the fingerprint of the copies once made, so a
+    finished CAE reloads without them; a training with epochs left makes them once (to the weights of training on
+    them directly) and removes them when it is done."""
+    from dataclasses import replace
+    from types import SimpleNamespace
+
+    split, stores = _world(tmp_path)
+    with_copies = _with_jittered_copies(tmp_path, split, stores, 2)
+    folder = tmp_path / "model" / train.JITTERED
+    deferred = train.deferred_jitter(SimpleNamespace(jitter_copies=2), None, split, stores, folder)
+    direct = mapsets.jitter_draw(split, with_copies)
+    assert deferred.fingerprint() == direct.fingerprint() and len(deferred) == len(direct) and deferred.shape == direct.shape
+    assert not folder.exists()  # nothing made yet
+    made = []
+
+    def make():  # what deferred.make does, from the synthetic copies (it extracts images with the backbone)
+        folder.mkdir(parents=True, exist_ok=True)
+        made.append(1)
+        return direct
+
+    cfg = params.TrainConfig("synthetic", 4, 4, 4, recipe="authors")
+    val, val_pairs = mapsets.region_set(split, stores, "val"), [p for p in split.pairs if p.region == "val"]
+    run = lambda out, epochs: train.train(cfg, _params(epochs=epochs), replace(deferred, make=make), val, val_pairs,  # noqa: E731
+                                          stores, tmp_path / out)
+    run("model", 2)
+    assert made == [1] and not folder.exists()  # made for the training, removed once it was done
+    run("model", 2)
+    assert made == [1]  # the finished CAE reloads: nothing made
+    train.train(cfg, _params(epochs=2), direct, val, val_pairs, stores, tmp_path / "direct")
+    for k, v in _weights(tmp_path / "direct").items():
+        assert torch.equal(v, _weights(tmp_path / "model")[k]), k
+    assert torch.load(tmp_path / "model" / "state.pt", weights_only=False)["identity"]["train_maps"] == direct.fingerprint()
+
 def test_an_evaluation_only_traversal_adds_no_maps_and_does_not_stop_training_sets(tmp_path):
     """data.test_datasets: their traversals are all test images, so the training and validation sets skip
     them (the train stage used to stop in Traversal.subset on their empty training region)."""

@@ -5,12 +5,14 @@ worktree `.runs/<name>` (git-ignored), where `dvc repro` recomputes the features
 
     caevpr longrun start runs/real   # worktree at HEAD, params and checkpoints put in place
     cd .runs/real && . .venv/bin/activate && PYTHONPATH=$PWD/src nice dvc repro
-    caevpr longrun save runs/real    # checkpoints further on than the saved ones, back
+    caevpr longrun save runs/real    # checkpoints further on than the saved ones, and new scores, back
 
 A published run's checkpoints leave the tree (issue 45); `start` takes them back from git's history for any
 CAE that pieces.csv names and the worktree lacks. Resuming is train.py's: a checkpoint is taken up only when
 its identity (code version, configuration, seed, precision, the stores' weights and images) is this run's. `runs/<name>/pieces.csv` says which epochs ran
-on which machine and commit.
+on which machine and commit. The evaluation is carried the same way: each method's scores on each pair
+(`data/scores/<pair>/*.npz`, store/scores.py) are saved to `runs/<name>/scores/<pair>/`, and taken up by the
+evaluate stage of a later session when their identity is still the run's; each records its machine and commit.
 """
 from __future__ import annotations
 
@@ -32,6 +34,7 @@ from .provenance import git_state
 
 SAVED = ("state.pt", "best.pt")  # train.py rewrites last.pt from state.pt when it reloads a finished CAE
 MODELS = Path("data/models")
+SCORES = Path("data/scores")  # the evaluate stage's saved scores, one folder per pair
 
 
 class LongRunError(ValueError):
@@ -150,7 +153,22 @@ def start(run: str | Path, root: str | Path = ".") -> Path:
         if Progress.of(tree / MODELS / config) is None:
             epoch = restore_from_history(run, root, config, tree / MODELS / config)
             print(f"{config}: checkpoint after epoch {epoch} restored from git's history (it has left the tree)")
+    for pair, files in _new_scores(run / "scores", tree / SCORES, replace=False).items():
+        _copy(files, tree / SCORES / pair)
+        print(f"{pair}: {len(files)} saved method scores put in place")
     return tree
+
+
+def _new_scores(source: Path, target: Path, replace: bool = True) -> dict[str, list[Path]]:
+    """Per pair, the score files of `source` that `target` lacks or (`replace`) holds with other bytes."""
+    out = {}
+    for folder in sorted(p for p in source.glob("*") if p.is_dir()):
+        there = lambda f: target / folder.name / f.name  # noqa: E731
+        files = [f for f in sorted(folder.glob("*.npz"))
+                 if not there(f).is_file() or (replace and there(f).read_bytes() != f.read_bytes())]
+        if files:
+            out[folder.name] = files
+    return out
 
 
 def from_history(run: Path, root: Path) -> list[str]:
@@ -188,8 +206,9 @@ def read_pieces(path: Path) -> pd.DataFrame:
 def save(run: str | Path, root: str | Path = ".") -> pd.DataFrame:
     """Copy each of the worktree's checkpoints that is further on than the saved one (or than pieces.csv records:
     a published CAE's checkpoints leave the tree, its pieces stay) into `runs/<name>/models/` and add a row per CAE
-    to pieces.csv (epochs, seconds, this machine, the worktree's commit). Returns the run's progress, one row per
-    CAE."""
+    to pieces.csv (epochs, seconds, this machine, the worktree's commit), and each method's scores the worktree has
+    and the run has not (or has with other bytes) into `runs/<name>/scores/<pair>/`. Returns the run's progress,
+    one row per CAE."""
     root, run = Path(root).resolve(), Path(run).resolve()
     tree = root / ".runs" / run.name
     if not tree.is_dir():
@@ -214,6 +233,9 @@ def save(run: str | Path, root: str | Path = ".") -> pd.DataFrame:
     if rows:
         with atomic_write(pieces_file) as tmp:
             pd.concat([pieces, pd.DataFrame(rows)], ignore_index=True).to_csv(tmp, index=False)
+    for pair, files in _new_scores(tree / SCORES, run / "scores").items():
+        _copy(files, run / "scores" / pair)
+        print(f"{pair}: {len(files)} method scores saved to {(run / 'scores' / pair).relative_to(root)}")
     return pd.DataFrame(progress)
 
 

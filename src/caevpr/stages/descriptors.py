@@ -3,6 +3,7 @@ from, the function that turns a batch of maps into its descriptors (the one defi
 `caevpr describe` share), and the loading of that context."""
 from __future__ import annotations
 
+import json
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -41,6 +42,10 @@ class Context:
     # the Gram root of the pair projected last, (backbone, database, images, query, images) -> (N, N): every
     # random projection of one pair's maps samples from it (evaluate.pair_descriptors)
     gram_roots: dict[tuple, torch.Tensor] = field(default_factory=dict)
+    # method name -> what its fitted or trained part was made from (a PCA's training maps and dimension, a CAE's
+    # weights, a whitening's CAE and maps; {} for a method with none): part of its saved scores' identity
+    # (evaluate.score_identity). A method without an entry (NetVLAD) is always scored afresh.
+    made_from: dict[str, dict] = field(default_factory=dict)
 
     def weights(self) -> dict[str, str]:
         """backbone -> the identity of the weights its maps were made with (a SHA-256 for files and folders)."""
@@ -138,8 +143,17 @@ def load_context(P, available: list[Method], features_dir, baselines_dir, models
     from ..store.checkpoints import LAST, load_model
     from ..store.features import open_stores
 
+    from ..store.mapsets import region_set
+    from ..store.scores import weights_digest
+
     ctx = Context(stores={}, gem_p=P.evaluate.gem_p, chunk=P.evaluate.chunk)
-    out = []
+    out, training_maps = [], {}
+
+    def trained_on(backbone: str) -> str | None:  # the fingerprint of the maps the backbone's fits were made from
+        if split is not None and backbone not in training_maps:
+            training_maps[backbone] = region_set(split, ctx.stores[backbone], "train").fingerprint()
+        return training_maps.get(backbone)
+
     for m in available:
         bp = next(b for b in P.features.backbones if b.name == m.backbone)
         if m.backbone not in ctx.stores:
@@ -149,6 +163,8 @@ def load_context(P, available: list[Method], features_dir, baselines_dir, models
             key = (m.backbone, m.dim)
             if key not in ctx.pcas:
                 ctx.pcas[key] = PCAModel.load(pca_path(baselines_dir, m.backbone, f"pca-{m.dim}"))
+            if trained_on(m.backbone):
+                ctx.made_from[m.name] = {"training maps": trained_on(m.backbone), "asked": m.dim, "components": ctx.pcas[key].dim}
             m = replace(m, dim=ctx.pcas[key].dim)
         elif m.kind == "netvlad":
             from ..models.netvlad import load_netvlad
@@ -158,25 +174,34 @@ def load_context(P, available: list[Method], features_dir, baselines_dir, models
             m = replace(m, dim=ctx.pcas[("vgg16", "netvlad")].dim)
         elif m.kind == "cae":
             ctx.caes[m.config] = load_model(Path(models_dir) / m.config / LAST, shape)
+            ctx.made_from[m.name] = {"weights": weights_digest(ctx.caes[m.config])}
         elif m.kind == "cae_whiten":
             if split is None:
                 raise ValueError(f"{m.name}: fitting a whitened CAE needs the split (load_context(..., split=...))")
-            from ..store.mapsets import region_set
-
             if m.cae_config not in ctx.caes:
                 ctx.caes[m.cae_config] = load_model(Path(models_dir) / m.cae_config / LAST, shape)
             fit = ("cae", m.cae_config)  # one fit per CAE, to its largest whitening; the smaller are its first components
             saved = Path(models_dir) / m.cae_config / checkpoints.WHITENING  # the train stage's (baselines.code_whitening)
+            record = saved.with_name("whitening.json")
             if fit not in ctx.pcas and saved.is_file():
                 ctx.pcas[fit] = PCAModel.load(saved)
+                made = json.loads(record.read_text()) if record.is_file() else None
+                ctx.made_from[m.cae_config + "+whitening"] = made and {"maps": made["maps"], "dim": made["dim"]}
             if fit not in ctx.pcas:  # a model folder made before the train stage saved it
                 codes = map_fn(Method("cae", m.backbone, 0, config=m.cae_config), ctx)
                 maps = region_set(split, ctx.stores[m.backbone], "train")
                 started = time.perf_counter()
                 largest = max(x.dim for x in available if x.kind == "cae_whiten" and x.cae_config == m.cae_config)
                 ctx.pcas[fit] = fit_pca(maps, largest, transform=codes)
+                ctx.made_from[m.cae_config + "+whitening"] = {"maps": maps.fingerprint(), "dim": largest}
                 note(f"evaluate: the codes of {m.cae_config} PCA-fitted on {len(maps)} training maps ({time.perf_counter() - started:.0f} s)")
             ctx.pcas[("cae", m.config)] = ctx.pcas[fit].truncated(m.dim)
+            whitening = ctx.made_from[m.cae_config + "+whitening"]
+            if whitening:  # a saved whitening without its record (made from what?) is always scored afresh
+                ctx.made_from[m.name] = {"weights": weights_digest(ctx.caes[m.cae_config]), "whitening": whitening,
+                                         "components": ctx.pcas[("cae", m.config)].dim}
             m = replace(m, dim=ctx.pcas[("cae", m.config)].dim)
+        elif m.kind in ("raw", "rp", *POOLINGS):
+            ctx.made_from[m.name] = {}  # the stores' maps only (a projection's seed is the method's)
         out.append(m)
     return ctx, distinct(out)

@@ -8,7 +8,8 @@ from __future__ import annotations
 
 import json
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
+from datetime import date
 from pathlib import Path
 
 import numpy as np
@@ -17,8 +18,11 @@ import pandas as pd
 from ..datasets.traversal import EvalPair
 from ..models.projection import RandomProjection, gram_root
 from ..retrieval import metrics, search, stats
+from ..run import machine
 from ..run.atomic import atomic_dir, atomic_write
 from ..run.progress import note
+from ..run.provenance import git_state
+from ..store import scores
 from .descriptors import Context, descriptors
 from .methods import Method
 
@@ -35,6 +39,7 @@ class MethodResult:
     intervals: dict[str, stats.Interval] = field(default_factory=dict)  # "R@1", "AP": 95% block bootstrap (add_intervals)
     first_correct: np.ndarray | None = None  # per query: rank of the first correct match (1-based), 0: none in the top max(recall_at)
     validation: dict[str, float] | None = None  # R@N and AP on the validation queries (evaluate_method's validation_pair)
+    computed: dict = field(default_factory=dict)  # where and when the scores were computed (store/scores.py), and in how many s
 
     @property
     def top1_correct(self) -> np.ndarray:
@@ -77,10 +82,74 @@ def pair_descriptors(method: Method, ctx: Context, pair: EvalPair) -> tuple[sear
     return search.InMemory(z[:len(parts[0][1])]), search.InMemory(z[len(parts[0][1]):])
 
 
+def score_identity(method: Method, ctx: Context, pair: EvalPair, recall_at, keep: int, bins: int,
+                   validation_pair: EvalPair | None = None) -> dict | None:
+    """What a method's scores on a pair are computed from (store/scores.py): the scoring's version and settings,
+    the method, what its fitted or trained part was made from (`Context.made_from`), and per traversal the
+    stores' weights, precision and images. None for a method that is always scored afresh (NetVLAD)."""
+    from dataclasses import asdict
+
+    from ..store.mapsets import MapSet
+
+    if method.name not in ctx.made_from:
+        return None
+    stores = ctx.stores[method.backbone]
+
+    def of_pair(p: EvalPair) -> dict:
+        maps = {side: MapSet.of([(stores[t.name], stores[t.name].rows(t.images))]).fingerprint()
+                for side, t in (("database", p.database), ("query", p.query))}
+        return {**maps, "positives": scores.digest([np.asarray(x, np.int64) for x in p.positives])}
+
+    return {"version": scores.SCORE_VERSION, "method": asdict(method), "made from": ctx.made_from[method.name],
+            "pair": of_pair(pair), "validation": of_pair(validation_pair) if validation_pair else None,
+            "recall_at": [int(n) for n in recall_at], "keep": int(keep), "bins": int(bins), "gem_p": float(ctx.gem_p)}
+
+
+_PARTS = {"pr": metrics.PRCurve, "distances": search.DistanceHistograms, "neighbours": search.Neighbours}
+
+
+def _as_piece(r: MethodResult) -> tuple[dict[str, np.ndarray], dict]:
+    """A result's arrays (`<part>.<field>`) and small values, as store/scores.py saves them."""
+    arrays, values = {"first_correct": r.first_correct}, {"recall": {str(n): v for n, v in r.recall.items()},
+                                                          "validation": r.validation}
+    for part in _PARTS:
+        for f in fields(getattr(r, part)):
+            v = getattr(getattr(r, part), f.name)
+            if isinstance(v, np.ndarray):
+                arrays[f"{part}.{f.name}"] = v
+            else:
+                values[f"{part}.{f.name}"] = v.item() if isinstance(v, np.generic) else v
+    return arrays, values
+
+
+def _from_piece(method: Method, piece: scores.Piece) -> MethodResult:
+    a, v = piece.arrays, piece.values
+    parts = {part: cls(**{f.name: a[f"{part}.{f.name}"] if f"{part}.{f.name}" in a else v[f"{part}.{f.name}"]
+                          for f in fields(cls)}) for part, cls in _PARTS.items()}
+    return MethodResult(method=method, recall={int(n): r for n, r in v["recall"].items()}, first_correct=a["first_correct"],
+                        validation=v["validation"], computed={**piece.computed, "taken up": True}, **parts)
+
+
 def evaluate_method(method: Method, ctx: Context, pair: EvalPair, recall_at, keep: int, bins: int,
-                    validation_pair: EvalPair | None = None) -> MethodResult:
+                    validation_pair: EvalPair | None = None, saved: str | Path | None = None) -> MethodResult:
     """Score one method on a test pair and, with `validation_pair`, on its validation queries too (`validate`),
-    describing a database both share once."""
+    describing a database both share once. With `saved` (a folder), a method whose scores were saved there for
+    exactly this identity (`score_identity`) is taken up as it is, and one scored here is saved there at once
+    (store/scores.py): an evaluation stopped part-way resumes method by method."""
+    identity = score_identity(method, ctx, pair, recall_at, keep, bins, validation_pair) if saved else None
+    if identity is not None and (piece := scores.load(saved, scores.key_of(method.name), identity)) is not None:
+        result = _from_piece(method, piece)
+        note(f"evaluate {pair.name}: {method.label}: taken up from {scores.path_of(saved, scores.key_of(method.name))} "
+             f"(computed {piece.computed.get('date')} on {piece.computed.get('machine')}, commit {piece.computed.get('commit')})")
+        return result
+    result = _score(method, ctx, pair, recall_at, keep, bins, validation_pair)
+    if identity is not None:
+        scores.save(saved, scores.key_of(method.name), identity, *_as_piece(result), computed=result.computed)
+    return result
+
+
+def _score(method: Method, ctx: Context, pair: EvalPair, recall_at, keep: int, bins: int,
+           validation_pair: EvalPair | None) -> MethodResult:
     started = time.perf_counter()
     db, q = pair_descriptors(method, ctx, pair)
     nn = search.top_k(q, db, max(max(recall_at), keep), chunk=ctx.chunk)
@@ -97,6 +166,8 @@ def evaluate_method(method: Method, ctx: Context, pair: EvalPair, recall_at, kee
     if validation_pair is not None:
         shared = method.kind != "rp" and validation_pair.database.images == pair.database.images
         result.validation = validate(method, ctx, validation_pair, recall_at, database=db if shared else None)
+    result.computed = {"machine": machine.label(machine.describe()), "commit": git_state()["commit"],
+                       "date": date.today().isoformat(), "seconds": round(time.perf_counter() - started, 1), "taken up": False}
     note(f"evaluate {pair.name}: {method.label}: R@{n} {result.recall[n]:.3f}, AP {result.pr.ap:.3f} "
          f"({time.perf_counter() - started:.0f} s)" + ("" if result.validation is None else
                                                        f"; validation R@{n} {result.validation[f'R@{n}']:.3f}, AP {result.validation['AP']:.3f}"))
@@ -150,8 +221,8 @@ def write_results(pair: EvalPair, results: list[MethodResult], unavailable: list
                   plots_folder: str | Path, metrics_file: str | Path, weights: dict[str, str] | None = None,
                   plan: stats.BlockPlan | None = None, validation: dict | None = None,
                   validation_pair: EvalPair | None = None) -> None:
-    """Per pair: `folder`/metrics.json (every number, `weights`: each backbone's weights identity, and the
-    bootstrap's block `plan`), retrievals.csv (top-k per query), per_query.csv (per method and query: the rank
+    """Per pair: `folder`/metrics.json (every number, `weights`: each backbone's weights identity, the
+    bootstrap's block `plan`, and where each method's scores were computed), retrievals.csv (top-k per query), per_query.csv (per method and query: the rank
     of the first correct match, the top-1 decision and its similarity at full float32 precision: what paired
     tests and means over seeds resample) and, for a pair with a validation region, validation.json (`validate`
     on `validation_pair`); `plots_folder`/pr.csv (every method's precision-recall
@@ -167,6 +238,9 @@ def write_results(pair: EvalPair, results: list[MethodResult], unavailable: list
         "not available": {m.name: f"not available: needs {m.missing}" for m in unavailable},
         "weights": dict(weights or {}),
         "bootstrap": (plan or stats.BlockPlan(1, 1, float("nan"))).as_dict(),
+        # per method, where its scores were computed (machine, commit, date, seconds), as its saved piece records it:
+        # the same bytes whether this run computed them or took them up (the notebook shows which)
+        "computed": {r.method.name: {k: v for k, v in r.computed.items() if k != "taken up"} for r in results},
     }
     flat = {r.method.name: {k: round(v, 4) for k, v in r.summary().items() if k.startswith(("AP", "R@")) and "queries" not in k}
             for r in results}

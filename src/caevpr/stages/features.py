@@ -11,33 +11,35 @@ from pathlib import Path
 import pandas as pd
 
 from ..store.extract import extract
-from ..store.features import JITTER, MAPS, prune, store_dir, store_names
+from ..store.features import MAPS, prune, store_dir, store_names
+
+
+def store_of(backbone, backbone_params, features_params, traversal, path: str | Path, name: str, jitter: int = 0,
+             part: tuple[int, int] | None = None):
+    """One store of `traversal`'s images (`jitter` = k: their k-th colour-jittered copy) as the features params
+    make it: `extract` with those params, the one call the features stage and the train stage's jittered copies share."""
+    fp = features_params
+    return extract(backbone, traversal.images, path, image_format=traversal.image_format, height=fp.height, width=fp.width,
+                   batch_size=fp.batch_size, workers=fp.workers, fast=fp.fast, compile=fp.compile, device=fp.device,
+                   desc=f"{backbone_params.name} {name}", jitter=jitter, degrade=traversal.degrade, part=part)
 
 
 def build(features_params, split, root: str | Path, part: tuple[int, int] | None = None) -> "pd.DataFrame":
     """The features stage: for every configured backbone, a store per traversal of the images the split
-    uses (`Split.used`), and `features.jitter_copies` colour-jittered stores of each traversal's training
-    images; anything else under `root` is removed. Returns one row per store: what it holds and how long
-    this run took for it (about 0 s when a complete store was reused). With `part` = (i, n), only that share
-    of every store is computed (see `extract`) and nothing is published or removed."""
+    uses (`Split.used`); anything else under `root` is removed. Returns one row per store: what it holds and how
+    long this run took for it (about 0 s when a complete store was reused). With `part` = (i, n), only that share
+    of every store is computed (see `extract`) and nothing is published or removed. The colour-jittered copies a
+    recipe with jitter trains on are the train stage's (train.deferred_jitter), made only while it has epochs left."""
     from ..models.backbones import load_backbone
 
     fp, rows, keep = features_params, [], []
     used = split.used()
-    jobs = []
-    for name in store_names(split, fp.jitter_copies):
-        base, _, k = name.partition(JITTER)
-        jobs.append((name, used[name], 0) if not k else (name, split.in_region(base, "train"), int(k)))
     for bp in fp.backbones:
         backbone = load_backbone(bp.name, bp.weights, bp.preprocess)
-        for name, trav, jitter in jobs:
+        for name in store_names(split):
             path = store_dir(root, bp, fp) / name
             started = time.perf_counter()
-            store = extract(
-                backbone, trav.images, path, image_format=trav.image_format, height=fp.height, width=fp.width,
-                batch_size=fp.batch_size, workers=fp.workers, fast=fp.fast, compile=fp.compile, device=fp.device,
-                desc=f"{bp.name} {name}", jitter=jitter, degrade=trav.degrade, part=part,
-            )
+            store = store_of(backbone, bp, fp, used[name], path, name, part=part)
             seconds = time.perf_counter() - started
             if store is None:
                 continue

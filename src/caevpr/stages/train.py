@@ -12,6 +12,7 @@ import argparse
 import json
 import math
 import os
+import shutil
 import subprocess
 import sys
 import time
@@ -155,7 +156,7 @@ def shape_of(cfg: TrainConfig) -> dict:
 def train(
     cfg: TrainConfig,
     tp,
-    train_set: MapSet | JitterDraw,
+    train_set: MapSet | JitterDraw | DeferredJitter,
     val_set: MapSet,
     val_pairs: list[EvalPair],
     stores: dict[str, FeatureStore],
@@ -188,6 +189,13 @@ def train(
             f"{cfg.name}: train.processes = {processes} but this is {ranks.world} process(es); run it with "
             f"`torchrun --nproc_per_node {processes} -m caevpr.stages.train ...` (the train stage does so itself)"
         )
+    deferred = train_set if isinstance(train_set, DeferredJitter) else None
+    if deferred is not None and start < tp.epochs:  # epochs left: make the copies (the lead process first)
+        if ranks.lead:
+            train_set = deferred.make()
+        ranks.barrier()
+        if not ranks.lead:
+            train_set = deferred.make()  # the lead's complete stores, reused
     net = model
     if ranks.world > 1:
         if ranks.device.type == "cuda":
@@ -226,6 +234,8 @@ def train(
     if not ranks.lead:
         return Result(history=pd.DataFrame(), folder=folder, summary={})
     save_checkpoint({"config": asdict(cfg), "epoch": tp.epochs, "model": model.state_dict()}, folder / LAST)
+    if deferred is not None and deferred.folder.exists():  # trained: its copies are not needed again
+        shutil.rmtree(deferred.folder)
     hist = pd.DataFrame(history)
     summary = summarise(cfg, hist, best, model.dim, len(train_set), precision, [raw_recall(stores, p) for p in val_pairs])
     return Result(history=hist, folder=folder, summary=summary)
@@ -316,21 +326,85 @@ def write_reports(result: Result, metrics_file: str | Path, history_file: str | 
 class Inputs:
     """What training one configuration reads: its maps, the validation pairs and the stores behind them."""
 
-    train_set: MapSet | JitterDraw
+    train_set: MapSet | JitterDraw | DeferredJitter
     val_set: MapSet
     val_pairs: list[EvalPair]
     stores: dict[str, FeatureStore]
 
 
-def inputs(P, cfg: TrainConfig, split_dir: str | Path = "data/split", features_dir: str | Path = "data/features") -> Inputs:
-    """Open the split and the configuration's backbone stores as the train stage does."""
+JITTERED = "jittered"  # in a jitter recipe's model folder, while it trains: its colour-jittered copies
+
+
+@dataclass(frozen=True, eq=False)
+class DeferredJitter:
+    """A jitter recipe's training maps before their copies are made: the draw over the identities the copies will
+    have (all that a checkpoint's identity reads, `MapSet.fingerprint`), and how to make them. `train` makes them
+    only when epochs are left, in the CAE's folder, and removes them once it is trained, so that a finished CAE
+    reloads without them: the real AlexNet run's four copies are 14,304 extractions, over an hour on 2 cores, that
+    every fresh checkout would otherwise repeat."""
+
+    planned: JitterDraw
+    make: Callable[[], JitterDraw]
+    folder: Path
+
+    def __len__(self) -> int:
+        return len(self.planned)
+
+    @property
+    def shape(self) -> tuple[int, int, int]:
+        return self.planned.shape
+
+    def fingerprint(self) -> str:
+        return self.planned.fingerprint()
+
+
+def deferred_jitter(fp, bp, s, stores: dict[str, FeatureStore], folder: str | Path) -> DeferredJitter:
+    """`fp.jitter_copies` colour-jittered copies of every training image of split `s` for backbone `bp`, to be made in
+    `folder`. Each copy's identity is its plain store's with the training images only and the copy's number: what
+    `features.identity` gives the extracted store (checked when it is made)."""
+    from ..store import features
+
+    folder = Path(folder)
+    names = [n for n in features.store_names(s, fp.jitter_copies) if features.JITTER in n]
+    planned = {}
+    for n in names:
+        base, _, k = n.partition(features.JITTER)
+        images, plain = list(s.in_region(base, "train").images), stores[base].index
+        planned[n] = FeatureStore(path=folder / n, index={**{key: v for key, v in plain.items() if key != "made"}, "jitter": int(k),
+                                                          "images": images, "shape": [len(images), *plain["shape"][1:]]})
+
+    def make() -> JitterDraw:
+        from ..models.backbones import load_backbone
+        from .features import store_of
+
+        backbone, made = load_backbone(bp.name, bp.weights, bp.preprocess), {}
+        for n in names:
+            base, _, k = n.partition(features.JITTER)
+            made[n] = store_of(backbone, bp, fp, s.in_region(base, "train"), folder / n, n, jitter=int(k))
+            got = {key: v for key, v in made[n].index.items() if key != "made"}
+            if got != planned[n].index:
+                differ = sorted(key for key in set(got) | set(planned[n].index) if got.get(key) != planned[n].index.get(key))
+                raise features.StaleStoreError(f"{made[n].path}: the jittered copy differs from its plain store in {differ}; "
+                                               f"rerun the features stage (dvc repro features)")
+        return jitter_draw(s, {**stores, **made})
+
+    return DeferredJitter(jitter_draw(s, {**stores, **planned}), make, folder)
+
+
+def inputs(P, cfg: TrainConfig, split_dir: str | Path = "data/split", features_dir: str | Path = "data/features",
+           models_dir: str | Path = "data/models") -> Inputs:
+    """Open the split and the configuration's backbone stores as the train stage does (a recipe with jitter: its
+    copies deferred, `deferred_jitter`, into its folder under `models_dir`)."""
     from ..datasets import split
     from ..store import features
 
     bp = next(b for b in P.features.backbones if b.name == cfg.backbone)
     s = split.load(split_dir)
-    stores = features.open_stores(features_dir, bp, P.features, features.store_names(s, P.features.jitter_copies))
-    train_set = jitter_draw(s, stores) if P.train.jitters(cfg.recipe) else region_set(s, stores, "train")
+    stores = features.open_stores(features_dir, bp, P.features, features.store_names(s))
+    if P.train.jitters(cfg.recipe):
+        train_set = deferred_jitter(P.features, bp, s, stores, Path(models_dir) / cfg.name / JITTERED)
+    else:
+        train_set = region_set(s, stores, "train")
     return Inputs(train_set, region_set(s, stores, "val"),
                   s.training_validation_pairs(), stores)
 
@@ -371,7 +445,7 @@ def main(argv: list[str] | None = None) -> int:
             torch.cuda.set_device(int(os.environ.get("LOCAL_RANK", 0)))
         dist.init_process_group("nccl" if cuda else "gloo")
     cfg = TrainConfig(args.backbone, args.d1, args.d2, args.d3, args.variant, args.seed, args.recipe)
-    data = inputs(P, cfg, args.split, args.features)
+    data = inputs(P, cfg, args.split, args.features, args.models)
     result = train(cfg, P.train.recipe_for(cfg.recipe), data.train_set, data.val_set, data.val_pairs, data.stores, Path(args.models) / cfg.name)
     if dist.is_initialized():
         dist.destroy_process_group()

@@ -195,8 +195,9 @@ JITTER = "~jitter"  # store name suffix of the k-th colour-jittered copy of a tr
 
 
 def store_names(split, jitter_copies: int = 0) -> list[str]:
-    """The stores the features stage makes for a split: one per traversal in use, then the k-th jittered
-    copy of each traversal's training images (`<traversal>~jitter<k>`) for k = 1 .. jitter_copies."""
+    """The stores of a split: one per traversal in use (the features stage's), then the k-th jittered copy of each
+    traversal's training images (`<traversal>~jitter<k>`) for k = 1 .. jitter_copies (a recipe with jitter's, made
+    by the train stage: train.deferred_jitter)."""
     used = list(split.used())
     jittered = [f"{n}{JITTER}{k}" for k in range(1, jitter_copies + 1) for n in used if (split.regions[n] == "train").any()]
     return used + jittered
