@@ -340,8 +340,8 @@ class DeferredJitter:
     """A jitter recipe's training maps before their copies are made: the draw over the identities the copies will
     have (all that a checkpoint's identity reads, `MapSet.fingerprint`), and how to make them. `train` makes them
     only when epochs are left, in the CAE's folder, and removes them once it is trained, so that a finished CAE
-    reloads without them: the real AlexNet run's four copies are 14,304 extractions, over an hour on 2 cores, that
-    every fresh checkout would otherwise repeat."""
+    reloads without them: the real AlexNet run's four copies are 14,304 extractions (19 minutes to 2 hours on 2 cores,
+    docs/method.md) that every fresh checkout would otherwise repeat."""
 
     planned: JitterDraw
     make: Callable[[], JitterDraw]
