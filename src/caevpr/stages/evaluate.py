@@ -6,6 +6,7 @@ same queries and database, and its results are written as data files that the re
 """
 from __future__ import annotations
 
+import functools
 import json
 import time
 from dataclasses import dataclass, field, fields
@@ -148,6 +149,12 @@ def evaluate_method(method: Method, ctx: Context, pair: EvalPair, recall_at, kee
     return result
 
 
+@functools.cache
+def _where() -> dict[str, str]:
+    """This process's machine and commit, looked up once (a git call and a CPU probe), for every method it scores."""
+    return {"machine": machine.label(machine.describe()), "commit": git_state()["commit"]}
+
+
 def _score(method: Method, ctx: Context, pair: EvalPair, recall_at, keep: int, bins: int,
            validation_pair: EvalPair | None) -> MethodResult:
     started = time.perf_counter()
@@ -166,7 +173,7 @@ def _score(method: Method, ctx: Context, pair: EvalPair, recall_at, keep: int, b
     if validation_pair is not None:
         shared = method.kind != "rp" and validation_pair.database.images == pair.database.images
         result.validation = validate(method, ctx, validation_pair, recall_at, database=db if shared else None)
-    result.computed = {"machine": machine.label(machine.describe()), "commit": git_state()["commit"],
+    result.computed = {**_where(),
                        "date": date.today().isoformat(), "seconds": round(time.perf_counter() - started, 1), "taken up": False}
     note(f"evaluate {pair.name}: {method.label}: R@{n} {result.recall[n]:.3f}, AP {result.pr.ap:.3f} "
          f"({time.perf_counter() - started:.0f} s)" + ("" if result.validation is None else
