@@ -163,7 +163,6 @@ stages:
       - src/caevpr/store/features.py
       - src/caevpr/store/mapsets.py
       - src/caevpr/stages/baselines.py
-      - src/caevpr/stages/features.py
       - src/caevpr/stages/methods.py
       - src/caevpr/stages/params.py
       - src/caevpr/stages/train.py

@@ -10,18 +10,8 @@ from pathlib import Path
 
 import pandas as pd
 
-from ..store.extract import extract
+from ..store.extract import extract_traversal
 from ..store.features import MAPS, prune, store_dir, store_names
-
-
-def store_of(backbone, backbone_params, features_params, traversal, path: str | Path, name: str, jitter: int = 0,
-             part: tuple[int, int] | None = None):
-    """One store of `traversal`'s images (`jitter` = k: their k-th colour-jittered copy) as the features params
-    make it: `extract` with those params, the one call the features stage and the train stage's jittered copies share."""
-    fp = features_params
-    return extract(backbone, traversal.images, path, image_format=traversal.image_format, height=fp.height, width=fp.width,
-                   batch_size=fp.batch_size, workers=fp.workers, fast=fp.fast, compile=fp.compile, device=fp.device,
-                   desc=f"{backbone_params.name} {name}", jitter=jitter, degrade=traversal.degrade, part=part)
 
 
 def build(features_params, split, root: str | Path, part: tuple[int, int] | None = None) -> "pd.DataFrame":
@@ -39,7 +29,7 @@ def build(features_params, split, root: str | Path, part: tuple[int, int] | None
         for name in store_names(split):
             path = store_dir(root, bp, fp) / name
             started = time.perf_counter()
-            store = store_of(backbone, bp, fp, used[name], path, name, part=part)
+            store = extract_traversal(backbone, bp, fp, used[name], path, name, part=part)
             seconds = time.perf_counter() - started
             if store is None:
                 continue

@@ -375,12 +375,12 @@ def deferred_jitter(fp, bp, s, stores: dict[str, FeatureStore], folder: str | Pa
 
     def make() -> JitterDraw:
         from ..models.backbones import load_backbone
-        from .features import store_of
+        from ..store.extract import extract_traversal
 
         backbone, made = load_backbone(bp.name, bp.weights, bp.preprocess), {}
         for n in names:
             base, _, k = n.partition(features.JITTER)
-            made[n] = store_of(backbone, bp, fp, s.in_region(base, "train"), folder / n, n, jitter=int(k))
+            made[n] = extract_traversal(backbone, bp, fp, s.in_region(base, "train"), folder / n, n, jitter=int(k))
             got = {key: v for key, v in made[n].index.items() if key != "made"}
             if got != planned[n].index:
                 differ = sorted(key for key in set(got) | set(planned[n].index) if got.get(key) != planned[n].index.get(key))

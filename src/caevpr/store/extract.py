@@ -289,3 +289,13 @@ def _open_partial(partial: Path, identity: dict, shape: tuple, n_batches: int) -
     done = np.zeros(n_batches, dtype=bool)
     _save_done(partial / DONE, done)
     return done
+
+
+def extract_traversal(backbone, backbone_params, features_params, traversal, path: str | Path, name: str, jitter: int = 0,
+                      part: tuple[int, int] | None = None):
+    """One store of `traversal`'s images (`jitter` = k: their k-th colour-jittered copy) as the features params
+    make it: `extract` with those params, the one call the features stage and the train stage's jittered copies share."""
+    fp = features_params
+    return extract(backbone, traversal.images, path, image_format=traversal.image_format, height=fp.height, width=fp.width,
+                   batch_size=fp.batch_size, workers=fp.workers, fast=fp.fast, compile=fp.compile, device=fp.device,
+                   desc=f"{backbone_params.name} {name}", jitter=jitter, degrade=traversal.degrade, part=part)
