@@ -16,7 +16,7 @@ import yaml
 from caevpr.cli import commands
 from caevpr.release import modelcard
 from caevpr.release import describer as D
-from caevpr.release.publish import PublishError, main, publish
+from caevpr.release.publish import PublishError, main, publish, what_ran
 from conftest import smooth_rgb, tiny_model
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -96,6 +96,23 @@ def test_a_stage_whose_provenance_names_its_commit_shows_it(run, tmp_path):
     (run / "dvc.lock").write_text(yaml.safe_dump(lock))
     readme = (publish(run, "default", tmp_path / "results") / "README.md").read_text()
     assert "commit abc1234 (2026-12-18) + local changes to params.yaml" in readme
+
+
+def test_an_evaluation_that_took_up_saved_scores_says_how_many_from_where_and_their_seconds_then(tmp_path):
+    """A method's scores taken up from an earlier run's piece carry that run's commit (metrics.json `computed`): the
+    README must not call the stage's seconds the scoring's, nor the scores computed here."""
+    pair = tmp_path / "eval" / "summer__winter"
+    pair.mkdir(parents=True)
+    then = {"machine": "AMD EPYC, AVX2, 2 threads", "date": "2026-12-20", "commit": "abc1234"}
+    computed = {"raw a": {**then, "seconds": 40.0}, "pca a 64": {**then, "seconds": 12.5},
+                "cae a 8-8-8_c1_s43": {**then, "commit": "def5678", "seconds": 3.0}}
+    (pair / "metrics.json").write_text(json.dumps({"computed": computed}))
+    said = what_ran(tmp_path, "05_evaluate_summer__winter", 4.0, "def5678")
+    assert said == "took up 2 of 3 methods' scores computed earlier (commit abc1234, AMD EPYC, AVX2, 2 threads: 52 s then); scored 1 here"
+    assert what_ran(tmp_path, "05_evaluate_summer__winter", 4.0, "abc1234").startswith("took up 1 of 3 ")
+    computed["cae a 8-8-8_c1_s43"]["commit"] = "abc1234"
+    (pair / "metrics.json").write_text(json.dumps({"computed": computed}))
+    assert what_ran(tmp_path, "05_evaluate_summer__winter", 60.0, "abc1234") == "computed here"
 
 
 def test_a_file_edited_after_the_run_is_refused_and_the_old_publication_kept(run, tmp_path):

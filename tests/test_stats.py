@@ -366,8 +366,12 @@ def test_the_claims_judge_the_paper_encoder_not_a_larger_c2_ablation():
     assert v["True and false matches are further apart in L2 distance than with the raw map (Figure 6)"] == "holds"
     assert v["The c1 encoder beats c2 (Table 2)"] == "cannot be tested here"  # no paired c1-c2 comparison given
     caes = [methods.Method("cae", "b", 4096, "b_8-8-64_c1_s43"), methods.Method("cae", "b", 8448, "b_8-8-12_c2_s43")]
-    assert methods.headline(caes).shape == "8-8-64_c1" and methods.headline(caes[1:]).shape == "8-8-12_c2"
-    assert methods.headline([]) is None
+    assert claims.headline(caes).shape == "8-8-64_c1" and claims.headline(caes[1:]).shape == "8-8-12_c2"
+    assert claims.headline([]) is None
+    # Figure 5's sweep adds larger c1 CAEs (16384-d): the headline stays the paper's 4096-d OursA, and without one
+    # it is the largest c1
+    sweep = [*caes, methods.Method("cae", "b", 16384, "b_8-8-256_c1_s43"), methods.Method("cae", "b", 256, "b_8-8-4_c1_s43")]
+    assert claims.headline(sweep).shape == "8-8-64_c1" and claims.headline(sweep[2:]).shape == "8-8-256_c1"
 
 
 def test_a_mean_over_seeds_has_the_seeds_range_and_the_interval_of_the_mean():
@@ -410,3 +414,19 @@ def test_a_mean_over_seeds_has_the_seeds_range_and_the_interval_of_the_mean():
     shown = tables.table3({"a__b": res})[1]
     assert "(seeds " in shown["R@1"].iloc[0] and "seeds" in shown
     assert shown["seeds"].tolist() == ["2", "–"]  # the method that could not run: a dash, not "nan"
+
+
+def test_c1_against_c2_takes_the_headline_c1_cae_not_a_larger_one_of_the_sweep():
+    """Table 2's claim pairs each c2 CAE with the headline c1 one of its d1, d2 and seed: the paper's 4096-d, not
+    Figure 5's 16384-d end."""
+    from caevpr.report import tables
+
+    def cae(shape, dim):
+        return {"kind": "cae", "backbone": "b", "seed": 43, "group": f"cae b {shape}", "dim": dim}
+
+    info = {"cae b 8-8-64_c1_s43": cae("8-8-64_c1", 4096), "cae b 8-8-256_c1_s43": cae("8-8-256_c1", 16384),
+            "cae b 8-8-16_c1_s43": cae("8-8-16_c1", 1024), "cae b 8-8-12_c2_s43": cae("8-8-12_c2", 8448)}
+    pairs = tables._cae_pairs(info)
+    assert ("cae b 8-8-64_c1_s43", "cae b 8-8-12_c2_s43", "c1 against c2") in pairs
+    assert [p for p in pairs if p[2] == "c1 against c2"] == [("cae b 8-8-64_c1_s43", "cae b 8-8-12_c2_s43", "c1 against c2")]
+    assert ("cae b 8-8-16_c1_s43", "cae b 8-8-64_c1_s43", "1024-d against 4096-d") in pairs

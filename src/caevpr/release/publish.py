@@ -54,10 +54,11 @@ class Stage:
     measures: str = ""  # what the seconds are: the work done, or a reuse of work done before
 
 
-def what_ran(reports: Path, notebook: str, seconds: float | None) -> str:
+def what_ran(reports: Path, notebook: str, seconds: float | None, commit: str | None = None) -> str:
     """What a stage notebook's seconds measure: a training stage that took up a finished checkpoint only reloads it
     (its epochs' own seconds, from the per-epoch history, are given beside), a features stage that found complete
-    stores only reopens them."""
+    stores only reopens them, an evaluation that took up methods' saved scores (recorded at a commit other than its
+    own `commit`, in its metrics.json `computed`) scored only the others."""
     rendered = reports / f"{notebook}.ipynb"
     text = rendered.read_text() if rendered.is_file() else ""
     if notebook.startswith("03_train_"):
@@ -73,6 +74,14 @@ def what_ran(reports: Path, notebook: str, seconds: float | None) -> str:
     if notebook == "02_features":
         reused = text.count("reusing complete store")
         return f"reopened {reused} complete stores made earlier" if reused else "computed the stores"
+    metrics = reports / "eval" / notebook.removeprefix("05_evaluate_") / "metrics.json"
+    if notebook.startswith("05_evaluate_") and commit and metrics.is_file():
+        computed = json.loads(metrics.read_text()).get("computed", {})
+        earlier = [c for c in computed.values() if c["commit"] != commit]
+        if earlier:
+            where = "; ".join(sorted({f"commit {c['commit']}, {c['machine']}" for c in earlier}))
+            return (f"took up {len(earlier)} of {len(computed)} methods' scores computed earlier ({where}: "
+                    f"{sum(c['seconds'] for c in earlier):.0f} s then); scored {len(computed) - len(earlier)} here")
     return "computed here"
 
 
@@ -145,15 +154,17 @@ def publish_model(folder: Path, reports: Path, dst: Path) -> None:
 
 def stages(reports: Path) -> list[Stage]:
     """Every stage notebook's provenance, in pipeline order."""
-    out = []
+    out, commits = [], []
     for f in sorted((reports / "provenance").glob("*.json")):
         prov = json.loads(f.read_text())
+        commits.append(prov.get("commit"))
         rendered = reports / f"{f.stem}.ipynb"
         out.append(Stage(
             notebook=f.stem,
             commit=describe_commit(prov) if "commit" in prov else "not recorded (provenance before it named commits)",
             machine=machine.label(prov), seconds=duration(rendered) if rendered.is_file() else None))
-    return [Stage(s.notebook, s.commit, s.machine, s.seconds, what_ran(reports, s.notebook, s.seconds)) for s in out]
+    return [Stage(s.notebook, s.commit, s.machine, s.seconds, what_ran(reports, s.notebook, s.seconds, c))
+            for s, c in zip(out, commits)]
 
 
 def selected(run: Path) -> list[tuple[Path, str]]:

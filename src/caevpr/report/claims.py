@@ -8,11 +8,24 @@ from __future__ import annotations
 
 import pandas as pd
 
-from ..stages.methods import headline_order, is_trained
+from ..stages.methods import Method, is_trained
 
 ALPHA = 0.05
 NEARLY = 0.02  # "nearly as good": the 95% interval of AP(1024-d) - AP(4096-d) lies above -NEARLY
 PAPER_BACKBONES = ("alexnet", "alexnet_matconvnet", "alexnet_caffenet", "vgg16")
+PAPER_DIM = 4096  # OursA's descriptor in the paper: 128 x 4 x 8 from AlexNet's conv5 at 480x640
+
+
+def headline_order(shape: str, dim: int) -> tuple[bool, bool, int]:
+    """How a CAE ranks as a run's headline one (figures 1 and 6, the claims, the summary): a `c1` encoder (the
+    paper's; an ablation such as `c2` may be larger) before any other, then the paper's 4096-d size (Figure 5's
+    sweep adds larger ones, which must not take OursA's place), then the larger."""
+    return shape.endswith("_c1"), int(dim) == PAPER_DIM, int(dim)
+
+
+def headline(caes: list[Method]) -> Method | None:
+    """The headline CAE (headline_order); the first seed of equals."""
+    return max(caes, key=lambda m: headline_order(m.shape, m.dim), default=None)
 
 
 def _verdict(better: list[bool], significant: list[bool], everywhere: bool = True) -> str:
@@ -27,8 +40,8 @@ def _verdict(better: list[bool], significant: list[bool], everywhere: bool = Tru
 
 
 def largest_caes(scores: pd.DataFrame) -> pd.DataFrame:
-    """Per pair and backbone the headline CAE (methods.headline_order: the largest c1 one, the paper's encoder,
-    else the largest), the first of equals; `scores` rows name a CAE as `cae <backbone> <shape>`."""
+    """Per pair and backbone the headline CAE (headline_order: a c1 one, the paper's encoder, of the paper's 4096-d
+    if there is one, else the largest), the first of equals; `scores` rows name a CAE as `cae <backbone> <shape>`."""
     cae = scores[scores["method"].str.startswith("cae ")]
     parts = cae["method"].str.split(" ")
     picks = [max(g.index, key=lambda i: headline_order(parts[i][2], cae.at[i, "dim"]))

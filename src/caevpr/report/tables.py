@@ -14,6 +14,7 @@ import numpy as np
 import pandas as pd
 
 from ..run.atomic import atomic_write
+from .claims import headline_order
 from .pair_results import PairResults, scores, top1, validation_sources
 
 AVERAGED = ("AP", "R@")  # the metrics whose range over seeds is shown, and whose interval is recomputed
@@ -232,9 +233,10 @@ def _cae_pairs(info: dict) -> list[tuple[str, str, str]]:
         peers = [m for m, y in caes.items() if (y["backbone"], y["seed"]) == (x["backbone"], x["seed"]) and m != a]
         out += [(a, b, "1024-d against 4096-d") for b in peers
                 if caes[b]["group"].endswith("_c1") and (x["dim"], caes[b]["dim"]) == (1024, 4096)]
-        largest = all(caes[m]["dim"] <= x["dim"] for m in peers if caes[m]["group"].endswith("_c1") and widths(caes[m]) == widths(x))
+        rank = lambda y: headline_order(y["group"], y["dim"])  # noqa: E731
+        top = all(rank(caes[m]) <= rank(x) for m in peers if caes[m]["group"].endswith("_c1") and widths(caes[m]) == widths(x))
         out += [(a, b, "c1 against c2") for b in peers
-                if largest and caes[b]["group"].endswith("_c2") and widths(caes[b]) == widths(x)]
+                if top and caes[b]["group"].endswith("_c2") and widths(caes[b]) == widths(x)]
     return out
 
 

@@ -126,17 +126,6 @@ def whitened_caes(caes: list[Method]) -> list[Method]:
             for d in sorted({m.dim, min(m.dim, WHITENED_CAE_DIM)})]
 
 
-def headline_order(shape: str, dim: int) -> tuple[bool, int]:
-    """How a CAE ranks as a run's headline one (figures 1 and 6, the claims, the summary): a `c1` encoder (the
-    paper's; an ablation such as `c2` may be larger) before any other, then the larger."""
-    return shape.endswith("_c1"), int(dim)
-
-
-def headline(caes: list[Method]) -> Method | None:
-    """The headline CAE (headline_order); the first seed of equals."""
-    return max(caes, key=lambda m: headline_order(m.shape, m.dim), default=None)
-
-
 def pca_dimensions(P, backbone: str) -> list[int]:
     """The PCA dimensions fitted for `backbone`: `evaluate.pca_dims`, and with `evaluate.equal_dim` also every
     trained CAE's dimension, so that each CAE is compared with PCA and PCA-whitening of exactly its size."""
