@@ -5,7 +5,7 @@
 # paper's UACampus campus), as the paper trains on RobotCar and tests on Nordland and UACampus.
 # Use it:  caevpr config configs/real.yaml && dvc repro
 # CAEs: OursA 128-128-128 c1 (4096-d) from 3 seeds; 128-128-32 c1 (1024-d), the c2 variant and Figure 5's ends
-# (256-d, 16384-d) from one seed each; the authors' recipe (batch 128, 50 epochs, colour jitter) from one. Every
+# (256-d, 16384-d) from one seed each; the authors' recipe (batch 128, 50 epochs, colour jitter) from three. Every
 # baseline on the same maps; Gardens Point also as 64x32 grey thumbnails, Nordland also without its tunnel frames,
 # and each cause of a difference from the paper measured (report.differences). Time on 2 cores: docs/benchmarks.md.
 
@@ -102,8 +102,11 @@ train:
     - {backbone: alexnet_caffenet, d1: 128, d2: 128, d3: 12, variant: c2, seed: 43}    # 12 x 22 x 32 = 8448-d, the paper's c2 (Table 2)
     - {backbone: alexnet_caffenet, d1: 128, d2: 128, d3: 8, variant: c1, seed: 43}     # Figure 5's ends: 8 x 4 x 8 = 256-d
     - {backbone: alexnet_caffenet, d1: 128, d2: 128, d3: 512, variant: c1, seed: 43}   # and 512 x 4 x 8 = 16384-d
-  recipes:                   # the authors' code's training: batch 128, 50 epochs, ColorJitter on every image every epoch
+  recipes:                   # the authors' code's training: batch 128, 50 epochs, ColorJitter on every image every epoch;
+                             # three seeds: with one, its AP difference from the 4096-d CAE lay within that CAE's seed range
     - {recipe: authors, backbone: alexnet_caffenet, d1: 128, d2: 128, d3: 128, variant: c1, seed: 43, batch_size: 128, epochs: 50, jitter: true}
+    - {recipe: authors, backbone: alexnet_caffenet, d1: 128, d2: 128, d3: 128, variant: c1, seed: 44, batch_size: 128, epochs: 50, jitter: true}
+    - {recipe: authors, backbone: alexnet_caffenet, d1: 128, d2: 128, d3: 128, variant: c1, seed: 45, batch_size: 128, epochs: 50, jitter: true}
 
 evaluate:
   recall_at: [1, 5, 10, 20]
@@ -130,7 +133,7 @@ report:
     - {cause: thumbnails, a: {pair: day_left__night_right, method: cae alexnet_caffenet 128-128-128_c1}, b: {pair: day_left_64x32__night_right_64x32, method: cae alexnet_caffenet 128-128-128_c1}}
     - {cause: thumbnails, a: {pair: day_right__night_right, method: raw alexnet_caffenet}, b: {pair: day_right_64x32__night_right_64x32, method: raw alexnet_caffenet}}
     - {cause: thumbnails, a: {pair: day_right__night_right, method: cae alexnet_caffenet 128-128-128_c1}, b: {pair: day_right_64x32__night_right_64x32, method: cae alexnet_caffenet 128-128-128_c1}}
-    - {cause: recipe, a: {pair: summer@region__winter, method: cae alexnet_caffenet 128-128-128_c1}, b: {pair: summer@region__winter, method: cae alexnet_caffenet 128-128-128_c1_authors_s43}}
+    - {cause: recipe, a: {pair: summer@region__winter, method: cae alexnet_caffenet 128-128-128_c1}, b: {pair: summer@region__winter, method: cae alexnet_caffenet 128-128-128_c1_authors}}
     - {cause: dimension, a: {pair: summer@region__winter, method: cae alexnet_caffenet 128-128-128_c1_s43}, b: {pair: summer@region__winter, method: cae alexnet_caffenet 128-128-8_c1_s43}}
     - {cause: dimension, a: {pair: summer@region__winter, method: cae alexnet_caffenet 128-128-128_c1_s43}, b: {pair: summer@region__winter, method: cae alexnet_caffenet 128-128-32_c1_s43}}
     - {cause: dimension, a: {pair: summer@region__winter, method: cae alexnet_caffenet 128-128-128_c1_s43}, b: {pair: summer@region__winter, method: cae alexnet_caffenet 128-128-512_c1_s43}}

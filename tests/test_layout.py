@@ -139,7 +139,8 @@ def test_the_link_check_catches_a_broken_link_and_a_missing_script():
 
 def test_the_readme_is_a_front_door():
     readme = (ROOT / "README.md").read_text()
-    assert len(readme.splitlines()) <= 170  # 160 before the headline table of the published run (16 lines) came in
+    assert len(readme.splitlines()) <= 180  # 160 before the headline table of the published run came in; 170 before its
+    # republication for issue 44 added five pairs (9 lines) to it
     for command in ("bash environment/setup.sh && . .venv/bin/activate && dvc repro",
                     "bash environment/setup.sh && . .venv/bin/activate && python -m pytest"):
         assert command in readme
@@ -183,6 +184,18 @@ def test_the_table_3_shown_in_docs_results_is_the_published_run_file():
     published = sorted((ROOT / "docs/results").glob("*/table3_results.md"))
     assert published
     for table in published:
+        assert table.read_text().strip() in shown, table
+
+
+def test_the_causes_shown_in_docs_results_are_the_published_runs_differences_table():
+    """docs/results.md's "Why the numbers differ from the paper" shows each published run's measured causes
+    (docs/results/<name>/differences.md, when its report measured any) as the run wrote them."""
+    shown = (ROOT / "docs/results.md").read_text()
+    assert "## Why the numbers differ from the paper" in shown
+    measured = [t for t in sorted((ROOT / "docs/results").glob("*/differences.md"))
+                if len(t.read_text().strip().splitlines()) > 4]  # a caption, a blank line, the header, its rule: no cause
+    assert measured, "no published run measured a cause of its differences from the paper (report.differences)"
+    for table in measured:
         assert table.read_text().strip() in shown, table
 
 

@@ -64,7 +64,8 @@ def repo(scratch):
     repo = copy_repo(scratch("repo"), miniature, "configs/real.yaml")
     log = dvc(repo, "repro")
     for stage in ("split", "features", "baselines", "report", f"train@{BACKBONE}-16-16-16-c1-43",
-                  f"train@{BACKBONE}-16-16-4-c1-43", *(f"train_extra@{i}" for i in range(5)), "train_recipe@0",
+                  f"train@{BACKBONE}-16-16-4-c1-43", *(f"train_extra@{i}" for i in range(5)),
+                  *(f"train_recipe@{i}" for i in range(len(REAL["train"]["recipes"]))),
                   *(f"evaluate@{i}" for i in range(len(PAIRS)))):
         assert f"Running stage '{stage}'" in log, stage
     return repo
@@ -113,7 +114,7 @@ def test_every_cae_of_the_configuration_is_scored_and_the_claims_can_be_tested(r
     caes = sorted(m for m in methods if m.startswith("cae "))
     assert caes == sorted(f"cae {BACKBONE} {c}" for c in (
         "16-16-16_c1_s43", "16-16-16_c1_s44", "16-16-16_c1_s45", "16-16-4_c1_s43", "16-16-2_c2_s43", "16-16-1_c1_s43",
-        "16-16-64_c1_s43", "16-16-16_c1_authors_s43"))
+        "16-16-64_c1_s43", "16-16-16_c1_authors_s43", "16-16-16_c1_authors_s44", "16-16-16_c1_authors_s45"))
     t3 = pd.read_csv(repo / "reports/tables/table3_results.csv")
     main = t3[t3["Method"].str.startswith("OursA 16-16-16 c1 (")]
     assert len(main) == len(PAIRS) and (main["seeds"] == 3).all(), main
@@ -140,7 +141,8 @@ def test_every_cause_of_a_difference_from_the_paper_is_measured(repo):
     for _, row in t.iterrows():
         value, low, high = map(float, row["ΔR@1 [95%]"].replace("[", "").replace("]", "").replace(",", "").split())
         assert low <= value <= high and value == pytest.approx(row["R@1 B"] - row["R@1 A"], abs=2e-3), row
-    assert "mean of 3 seeds" in t[t["cause"] == "recipe"]["A"].iloc[0]
+    recipe = t[t["cause"] == "recipe"].iloc[0]  # three seeds of each recipe, each side drawing its own
+    assert "mean of 3 seeds" in recipe["A"] and "mean of 3 seeds" in recipe["B"] and "authors" in recipe["B"], recipe
     thumbs = json.loads((repo / f"data/features/{BACKBONE}-480x640/night_right_64x32/index.json").read_text())
     assert thumbs["degrade"] == "grayscale 64x32"
 

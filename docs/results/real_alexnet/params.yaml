@@ -1,4 +1,4 @@
-# made by `python -m caevpr.longrun start runs/real` from configs/real.yaml; do not edit here
+# made by `caevpr longrun start runs/real` from configs/real.yaml; do not edit here
 data:
   kind: nordland
   root: ../shared/data/nordland_trimmed
@@ -20,6 +20,23 @@ data:
       condition: day right
     - name: night_right
       condition: night right
+  - kind: gardens_point
+    root: ../shared/data/gardens_point_walking
+    environment: campus, grayscale 64x32
+    degrade:
+      width: 64
+      height: 32
+      grayscale: true
+    traversals:
+    - name: day_left_64x32
+      condition: day left, 64x32 grey
+      folder: day_left
+    - name: day_right_64x32
+      condition: day right, 64x32 grey
+      folder: day_right
+    - name: night_right_64x32
+      condition: night right, 64x32 grey
+      folder: night_right
 demo:
   seed: 7
   blocks: 7
@@ -50,17 +67,24 @@ split:
     test: 0.4
   frame_window: 2
   frame_gap: 10
+  dark_below: 20.0
   pairs:
   - database: summer@region
     query: winter
   - database: summer
     query: winter
+  - database: summer@region
+    query: winter@lit
   - database: day_left
     query: night_right
   - database: day_right
     query: night_right
   - database: day_left
     query: day_right
+  - database: day_left_64x32
+    query: night_right_64x32
+  - database: day_right_64x32
+    query: night_right_64x32
 features:
   height: 480
   width: 640
@@ -69,7 +93,7 @@ features:
   fast: false
   compile: true
   device: auto
-  jitter_copies: 0
+  jitter_copies: 4
   backbones:
   - name: alexnet_caffenet
     weights: ../shared/weights/alexnet_imagenet_uoguelph
@@ -113,6 +137,29 @@ train:
     d3: 12
     variant: c2
     seed: 43
+  - backbone: alexnet_caffenet
+    d1: 128
+    d2: 128
+    d3: 8
+    variant: c1
+    seed: 43
+  - backbone: alexnet_caffenet
+    d1: 128
+    d2: 128
+    d3: 512
+    variant: c1
+    seed: 43
+  recipes:
+  - recipe: authors
+    backbone: alexnet_caffenet
+    d1: 128
+    d2: 128
+    d3: 128
+    variant: c1
+    seed: 43
+    batch_size: 128
+    epochs: 50
+    jitter: true
 evaluate:
   recall_at:
   - 1
@@ -140,3 +187,88 @@ report:
   examples: 4
   paper_datasets:
     summer@region__winter: Nordland
+  differences:
+  - cause: database size
+    a:
+      pair: summer@region__winter
+      method: raw alexnet_caffenet
+    b:
+      pair: summer__winter
+      method: raw alexnet_caffenet
+  - cause: database size
+    a:
+      pair: summer@region__winter
+      method: cae alexnet_caffenet 128-128-128_c1
+    b:
+      pair: summer__winter
+      method: cae alexnet_caffenet 128-128-128_c1
+  - cause: tunnel frames
+    a:
+      pair: summer@region__winter
+      method: raw alexnet_caffenet
+    b:
+      pair: summer@region__winter@lit
+      method: raw alexnet_caffenet
+  - cause: tunnel frames
+    a:
+      pair: summer@region__winter
+      method: cae alexnet_caffenet 128-128-128_c1
+    b:
+      pair: summer@region__winter@lit
+      method: cae alexnet_caffenet 128-128-128_c1
+  - cause: thumbnails
+    a:
+      pair: day_left__night_right
+      method: raw alexnet_caffenet
+    b:
+      pair: day_left_64x32__night_right_64x32
+      method: raw alexnet_caffenet
+  - cause: thumbnails
+    a:
+      pair: day_left__night_right
+      method: cae alexnet_caffenet 128-128-128_c1
+    b:
+      pair: day_left_64x32__night_right_64x32
+      method: cae alexnet_caffenet 128-128-128_c1
+  - cause: thumbnails
+    a:
+      pair: day_right__night_right
+      method: raw alexnet_caffenet
+    b:
+      pair: day_right_64x32__night_right_64x32
+      method: raw alexnet_caffenet
+  - cause: thumbnails
+    a:
+      pair: day_right__night_right
+      method: cae alexnet_caffenet 128-128-128_c1
+    b:
+      pair: day_right_64x32__night_right_64x32
+      method: cae alexnet_caffenet 128-128-128_c1
+  - cause: recipe
+    a:
+      pair: summer@region__winter
+      method: cae alexnet_caffenet 128-128-128_c1
+    b:
+      pair: summer@region__winter
+      method: cae alexnet_caffenet 128-128-128_c1_authors_s43
+  - cause: dimension
+    a:
+      pair: summer@region__winter
+      method: cae alexnet_caffenet 128-128-128_c1_s43
+    b:
+      pair: summer@region__winter
+      method: cae alexnet_caffenet 128-128-8_c1_s43
+  - cause: dimension
+    a:
+      pair: summer@region__winter
+      method: cae alexnet_caffenet 128-128-128_c1_s43
+    b:
+      pair: summer@region__winter
+      method: cae alexnet_caffenet 128-128-32_c1_s43
+  - cause: dimension
+    a:
+      pair: summer@region__winter
+      method: cae alexnet_caffenet 128-128-128_c1_s43
+    b:
+      pair: summer@region__winter
+      method: cae alexnet_caffenet 128-128-512_c1_s43
