@@ -139,8 +139,8 @@ def test_the_link_check_catches_a_broken_link_and_a_missing_script():
 
 def test_the_readme_is_a_front_door():
     readme = (ROOT / "README.md").read_text()
-    assert len(readme.splitlines()) <= 180  # 160 before the headline table of the published run came in; 170 before its
-    # republication for issue 44 added five pairs (9 lines) to it
+    assert len(readme.splitlines()) <= 170  # 160 before the headline table of the published run (16 lines, 25 since
+    # issue 44's pairs) came in
     for command in ("bash environment/setup.sh && . .venv/bin/activate && dvc repro",
                     "bash environment/setup.sh && . .venv/bin/activate && python -m pytest"):
         assert command in readme
