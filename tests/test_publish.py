@@ -79,7 +79,8 @@ def test_publishes_the_tables_figures_metrics_and_provenance_as_the_run_wrote_th
         assert cells[3] == f"{seconds:.0f}", row
         if p.stem.startswith("03_train_"):  # what the seconds measure: the epochs trained, from the history
             epochs = int(yaml.safe_load((run / "params.yaml").read_text())["train"]["epochs"])
-            assert cells[4].startswith(f"{epochs} epochs, ") or cells[4].startswith(f"reloaded a finished checkpoint; its {epochs} epochs"), row
+            assert cells[4].startswith((f"{epochs} epochs, ", f"reloaded a finished checkpoint; its {epochs} epochs",
+                                        "resumed after epoch ")), row
         elif p.stem == "02_features":
             assert cells[4] in ("computed the stores",) or cells[4].startswith("reopened "), row
 
@@ -113,6 +114,22 @@ def test_an_evaluation_that_took_up_saved_scores_says_how_many_from_where_and_th
     computed["cae a 8-8-8_c1_s43"]["commit"] = "abc1234"
     (pair / "metrics.json").write_text(json.dumps({"computed": computed}))
     assert what_ran(tmp_path, "05_evaluate_summer__winter", 60.0, "abc1234") == "computed here"
+
+
+def test_a_training_stage_says_whether_it_trained_resumed_or_only_reloaded(tmp_path):
+    """The README's seconds of a training stage: all its epochs, the epochs after the checkpoint it resumed (as the
+    rendered notebook says), or only a reload of a finished checkpoint."""
+    (tmp_path / "train").mkdir()
+    (tmp_path / "train" / "a_s43.csv").write_text("epoch,seconds\n0,0\n1,100\n2,110\n3,120\n4,130\n")
+    notebook = tmp_path / "03_train_a_s43.ipynb"
+    assert what_ran(tmp_path, "03_train_a_s43", 470.0) == "4 epochs, 460 s of them training"
+    notebook.write_text('{"text": ["resuming a_s43 after epoch 2 of 4\\n"]}')
+    assert what_ran(tmp_path, "03_train_a_s43", 260.0) == ("resumed after epoch 2: epochs 3-4 here, 250 s of training; "
+                                                           "all 4 took 460 s")
+    notebook.write_text('{"text": ["resuming a_s43 after epoch 4 of 4\\n"]}')
+    assert what_ran(tmp_path, "03_train_a_s43", 9.0) == "reloaded a finished checkpoint; its 4 epochs took 460 s in earlier pieces"
+    notebook.unlink()  # no rendered notebook: a stage far shorter than its epochs only reloaded them
+    assert what_ran(tmp_path, "03_train_a_s43", 9.0).startswith("reloaded a finished checkpoint")
 
 
 def test_a_file_edited_after_the_run_is_refused_and_the_old_publication_kept(run, tmp_path):

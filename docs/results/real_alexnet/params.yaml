@@ -160,6 +160,26 @@ train:
     batch_size: 128
     epochs: 50
     jitter: true
+  - recipe: authors
+    backbone: alexnet_caffenet
+    d1: 128
+    d2: 128
+    d3: 128
+    variant: c1
+    seed: 44
+    batch_size: 128
+    epochs: 50
+    jitter: true
+  - recipe: authors
+    backbone: alexnet_caffenet
+    d1: 128
+    d2: 128
+    d3: 128
+    variant: c1
+    seed: 45
+    batch_size: 128
+    epochs: 50
+    jitter: true
 evaluate:
   recall_at:
   - 1
@@ -250,7 +270,7 @@ report:
       method: cae alexnet_caffenet 128-128-128_c1
     b:
       pair: summer@region__winter
-      method: cae alexnet_caffenet 128-128-128_c1_authors_s43
+      method: cae alexnet_caffenet 128-128-128_c1_authors
   - cause: dimension
     a:
       pair: summer@region__winter

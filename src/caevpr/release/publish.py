@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import re
 import shutil
 import sys
 from dataclasses import dataclass
@@ -68,8 +69,16 @@ def what_ran(reports: Path, notebook: str, seconds: float | None, commit: str | 
         h = pd.read_csv(history)
         trained = float(h["seconds"].sum())
         epochs = int(h["epoch"].max())
-        if seconds is not None and seconds < 0.5 * trained:
+        resumed = re.search(r"resuming \S+ after epoch (\d+) of \d+", text)  # printed by stages.train.resume
+        before = int(resumed.group(1)) if resumed else None
+        if before is None and seconds is not None and seconds < 0.5 * trained:
+            before = epochs  # no rendered notebook to say: a stage far shorter than its epochs only reloaded them
+        if before is not None and before >= epochs:
             return f"reloaded a finished checkpoint; its {epochs} epochs took {trained:.0f} s in earlier pieces"
+        if before:
+            here = float(h.loc[h["epoch"] > before, "seconds"].sum())
+            return (f"resumed after epoch {before}: epochs {before + 1}-{epochs} here, {here:.0f} s of training; "
+                    f"all {epochs} took {trained:.0f} s")
         return f"{epochs} epochs, {trained:.0f} s of them training"
     if notebook == "02_features":
         reused = text.count("reusing complete store")
