@@ -116,6 +116,26 @@ def test_an_evaluation_that_took_up_saved_scores_says_how_many_from_where_and_th
     assert what_ran(tmp_path, "05_evaluate_summer__winter", 60.0, "abc1234") == "computed here"
 
 
+def test_the_compact_weights_keep_the_encoder_alone_and_describe_as_the_full_checkpoint(tmp_path):
+    """A published last.fp16.pt holds the encoder only (the descriptor needs nothing else): its CAE gives the
+    full checkpoint's codes and says, when asked to reconstruct, that it has no decoder."""
+    import torch
+
+    from caevpr.release import compact
+    from caevpr.store import checkpoints
+
+    folder = tiny_model(tmp_path)
+    compact.save_compact(folder / checkpoints.LAST, tmp_path / compact.COMPACT)
+    saved = torch.load(tmp_path / compact.COMPACT, weights_only=True)["model"]
+    assert saved and not [k for k in saved if not k.startswith("encoder.")]
+    full = checkpoints.load_model(folder / checkpoints.LAST, (112, 16, 12))
+    small = checkpoints.load_model(tmp_path / compact.COMPACT, (112, 16, 12)).float()
+    maps = torch.randn(3, 112, 16, 12)
+    assert torch.nn.functional.cosine_similarity(full.describe(maps), small.describe(maps)).min() >= 0.9999
+    with pytest.raises(ValueError, match="encoder-only weights .* cannot reconstruct"):
+        small(maps)
+
+
 def test_a_training_stage_says_whether_it_trained_resumed_or_only_reloaded(tmp_path):
     """The README's seconds of a training stage: all its epochs, the epochs after the checkpoint it resumed (as the
     rendered notebook says), or only a reload of a finished checkpoint."""

@@ -131,6 +131,9 @@ class CAE(nn.Module):
 
     def forward(self, maps: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """(reconstruction, target) for the training loss."""
+        if self.decoder is None:
+            raise ValueError("this CAE was loaded from encoder-only weights (a published model folder's last.fp16.pt): "
+                             "it describes places but cannot reconstruct maps; train it (dvc repro) for its decoder")
         x = self.target(maps)
         return self.decoder(self.encoder(x)), x
 

@@ -9,7 +9,7 @@ import torch
 from ..models.backbones import Backbone, WeightsError, load_backbone
 from ..models.cae import CAE
 from ..run.atomic import atomic_write
-from ..store.checkpoints import LAST, load_model
+from ..store.checkpoints import ENCODER_ONLY, LAST, load_model
 from .modelcard import ModelCard, ModelError
 
 COMPACT = "last.fp16.pt"  # a published model folder's weights (caevpr publish), beside its model.json
@@ -33,11 +33,13 @@ def model_backbone(card: ModelCard, model_dir: str | Path, weights: str | None =
 
 
 def save_compact(last: str | Path, path: str | Path) -> None:
-    """Write a checkpoint's weights rounded to float16 (half the size of `last.pt`, a quarter of the optimiser
-    state beside it), with its configuration and epoch: what a published model folder keeps."""
+    """Write a checkpoint's encoder weights rounded to float16, with its configuration and epoch: what a published
+    model folder keeps. The descriptor needs only the encoder (the decoder served the training), so this is about
+    a quarter of `last.pt` and a twelfth of the training checkpoint with its optimiser state."""
     ckpt = torch.load(last, map_location="cpu", weights_only=True)
-    compact = {"config": ckpt["config"], "epoch": ckpt["epoch"],
-               "model": {k: v.half() if v.is_floating_point() else v for k, v in ckpt["model"].items()}}
+    compact = {"config": ckpt["config"], "epoch": ckpt["epoch"], "parts": ENCODER_ONLY,
+               "model": {k: v.half() if v.is_floating_point() else v for k, v in ckpt["model"].items()
+                         if not k.startswith("decoder.")}}
     with atomic_write(path) as tmp:
         torch.save(compact, tmp)
 

@@ -228,8 +228,8 @@ def readme(name: str, source: str, runs: list[Stage]) -> str:
         "Here: the tables (Markdown; CSV in `tables/`), Figures 4-7 and the training curves, `metrics/` (what",
         "`dvc metrics show` reads), `train/` (per-epoch training histories), `provenance/` (one file per stage",
         "notebook), the run's `params.yaml` and `dvc.lock`, and `models/`: each trained CAE as a model folder that",
-        "`caevpr describe`, `match`, `info` and `export` take as it is (its card `model.json`, the last-epoch weights",
-        "rounded to float16 in `last.fp16.pt`, and its test metrics per pair in `test.json`).",
+        "`caevpr describe`, `match`, `info` and `export` take as it is (its card `model.json`, the encoder's",
+        "last-epoch weights rounded to float16 in `last.fp16.pt`, and its test metrics per pair in `test.json`).",
         "",
     ]
     return "\n".join(lines)

@@ -28,11 +28,17 @@ def save_checkpoint(obj, path: Path) -> None:
         torch.save(obj, tmp)
 
 
+ENCODER_ONLY = "encoder"  # a checkpoint's `parts` when it holds only the encoder (a published last.fp16.pt)
+
+
 def load_model(path: str | Path, in_shape: tuple[int, int, int]) -> CAE:
-    """A trained CAE from `last.pt` / `best.pt`, in eval mode."""
+    """A trained CAE from `last.pt` / `best.pt`, in eval mode; from an encoder-only checkpoint (a published model
+    folder's), one without a decoder: it describes places but cannot reconstruct maps."""
     ckpt = torch.load(path, map_location="cpu", weights_only=True)
     c = ckpt["config"]
     model = CAE(CAEConfig(tuple(in_shape), c["d1"], c["d2"], c["d3"], c["variant"]))
+    if ckpt.get("parts") == ENCODER_ONLY:
+        model.decoder = None  # so that the strict load below checks every encoder weight is there
     model.load_state_dict(ckpt["model"])
     return model.eval()
 
