@@ -143,10 +143,13 @@ def test_a_training_stage_says_whether_it_trained_resumed_or_only_reloaded(tmp_p
     (tmp_path / "train" / "a_s43.csv").write_text("epoch,seconds\n0,0\n1,100\n2,110\n3,120\n4,130\n")
     notebook = tmp_path / "03_train_a_s43.ipynb"
     assert what_ran(tmp_path, "03_train_a_s43", 470.0) == "4 epochs, 460 s of them training"
-    notebook.write_text('{"text": ["resuming a_s43 after epoch 2 of 4\\n"]}')
+    from caevpr.stages.train import RESUMING
+
+    logged = lambda epoch: json.dumps({"text": [RESUMING.format(name="a_s43", epoch=epoch, epochs=4) + "\n"]})  # noqa: E731
+    notebook.write_text(logged(2))
     assert what_ran(tmp_path, "03_train_a_s43", 260.0) == ("resumed after epoch 2: epochs 3-4 here, 250 s of training; "
                                                            "all 4 took 460 s")
-    notebook.write_text('{"text": ["resuming a_s43 after epoch 4 of 4\\n"]}')
+    notebook.write_text(logged(4))
     assert what_ran(tmp_path, "03_train_a_s43", 9.0) == "reloaded a finished checkpoint; its 4 epochs took 460 s in earlier pieces"
     notebook.unlink()  # no rendered notebook: a stage far shorter than its epochs only reloaded them
     assert what_ran(tmp_path, "03_train_a_s43", 9.0).startswith("reloaded a finished checkpoint")

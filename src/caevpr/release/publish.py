@@ -15,7 +15,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import re
 import shutil
 import sys
 from dataclasses import dataclass
@@ -69,8 +68,9 @@ def what_ran(reports: Path, notebook: str, seconds: float | None, commit: str | 
         h = pd.read_csv(history)
         trained = float(h["seconds"].sum())
         epochs = int(h["epoch"].max())
-        resumed = re.search(r"resuming \S+ after epoch (\d+) of \d+", text)  # printed by stages.train.resume
-        before = int(resumed.group(1)) if resumed else None
+        from ..stages.train import resumed_after  # torch's import, only for the training stages
+
+        before = resumed_after(text)
         if before is None and seconds is not None and seconds < 0.5 * trained:
             before = epochs  # no rendered notebook to say: a stage far shorter than its epochs only reloaded them
         if before is not None and before >= epochs:

@@ -12,6 +12,7 @@ import argparse
 import json
 import math
 import os
+import re
 import shutil
 import subprocess
 import sys
@@ -241,6 +242,16 @@ def train(
     return Result(history=hist, folder=folder, summary=summary)
 
 
+RESUMING = "resuming {name} after epoch {epoch} of {epochs}"  # what a resumed training prints, for its log's readers
+
+
+def resumed_after(log: str) -> int | None:
+    """The epoch a training's printed log (a rendered stage notebook) says it resumed after; None if it did not."""
+    pattern = re.escape(RESUMING).replace(r"\{name\}", r"\S+").replace(r"\{epoch\}", r"(\d+)").replace(r"\{epochs\}", r"\d+")
+    found = re.search(pattern, log)
+    return int(found.group(1)) if found else None
+
+
 def resume(state_file: Path, identity: dict, model, opt, epochs: int, ranks: Ranks, name: str) -> tuple[list, int, dict | None]:
     """(history, epochs done, best epoch) of a checkpoint made for exactly this `identity`, its model and optimiser
     state loaded; a fresh start ([], 0, None) when there is none or it is another setting's."""
@@ -251,7 +262,7 @@ def resume(state_file: Path, identity: dict, model, opt, epochs: int, ranks: Ran
         model.load_state_dict(state["model"])
         opt.load_state_dict(state["optimizer"])
         if ranks.lead:
-            print(f"resuming {name} after epoch {state['epoch']} of {epochs}")
+            print(RESUMING.format(name=name, epoch=state["epoch"], epochs=epochs))
         return state["history"], state["epoch"], state["best"]
     if ranks.lead:
         print(f"{state_file}: checkpoint of another setting (or more epochs); training from scratch")
