@@ -143,7 +143,7 @@ def test_a_training_stage_says_whether_it_trained_resumed_or_only_reloaded(tmp_p
     (tmp_path / "train" / "a_s43.csv").write_text("epoch,seconds\n0,0\n1,100\n2,110\n3,120\n4,130\n")
     notebook = tmp_path / "03_train_a_s43.ipynb"
     assert what_ran(tmp_path, "03_train_a_s43", 470.0) == "4 epochs, 460 s of them training"
-    from caevpr.stages.train import RESUMING
+    from caevpr.store.checkpoints import RESUMING
 
     logged = lambda epoch: json.dumps({"text": [RESUMING.format(name="a_s43", epoch=epoch, epochs=4) + "\n"]})  # noqa: E731
     notebook.write_text(logged(2))

@@ -68,7 +68,7 @@ def what_ran(reports: Path, notebook: str, seconds: float | None, commit: str | 
         h = pd.read_csv(history)
         trained = float(h["seconds"].sum())
         epochs = int(h["epoch"].max())
-        from ..stages.train import resumed_after  # torch's import, only for the training stages
+        from ..store.checkpoints import resumed_after  # torch's import, only for the training stages
 
         before = resumed_after(text)
         if before is None and seconds is not None and seconds < 0.5 * trained:

@@ -12,7 +12,6 @@ import argparse
 import json
 import math
 import os
-import re
 import shutil
 import subprocess
 import sys
@@ -34,7 +33,7 @@ from ..run.atomic import atomic_write
 from ..run.machine import bf16_supported
 from ..run.progress import note
 from ..run.progress import progress as progress_bar
-from ..store.checkpoints import BEST, LAST, STATE, save_checkpoint
+from ..store.checkpoints import BEST, LAST, RESUMING, STATE, save_checkpoint
 from ..store.features import FeatureStore
 from ..store.mapsets import JitterDraw, MapSet, jitter_draw, region_set
 from .params import TrainConfig
@@ -240,16 +239,6 @@ def train(
     hist = pd.DataFrame(history)
     summary = summarise(cfg, hist, best, model.dim, len(train_set), precision, [raw_recall(stores, p) for p in val_pairs])
     return Result(history=hist, folder=folder, summary=summary)
-
-
-RESUMING = "resuming {name} after epoch {epoch} of {epochs}"  # what a resumed training prints, for its log's readers
-
-
-def resumed_after(log: str) -> int | None:
-    """The epoch a training's printed log (a rendered stage notebook) says it resumed after; None if it did not."""
-    pattern = re.escape(RESUMING).replace(r"\{name\}", r"\S+").replace(r"\{epoch\}", r"(\d+)").replace(r"\{epochs\}", r"\d+")
-    found = re.search(pattern, log)
-    return int(found.group(1)) if found else None
 
 
 def resume(state_file: Path, identity: dict, model, opt, epochs: int, ranks: Ranks, name: str) -> tuple[list, int, dict | None]:

@@ -1,6 +1,7 @@
 """A trained CAE's folder: the checkpoint files the train stage writes (whole or not at all) and reads back."""
 from __future__ import annotations
 
+import re
 from pathlib import Path
 
 import torch
@@ -26,6 +27,16 @@ def save_checkpoint(obj, path: Path) -> None:
     """A checkpoint written whole or not at all (a full disk: DiskFull, the previous checkpoint kept)."""
     with atomic_write(path, needed=_tensor_bytes(obj)) as tmp:
         torch.save(obj, tmp)
+
+
+RESUMING = "resuming {name} after epoch {epoch} of {epochs}"  # what a resumed training prints, for its log's readers
+
+
+def resumed_after(log: str) -> int | None:
+    """The epoch a training's printed log (a rendered stage notebook) says it resumed after; None if it did not."""
+    pattern = re.escape(RESUMING).replace(r"\{name\}", r"\S+").replace(r"\{epoch\}", r"(\d+)").replace(r"\{epochs\}", r"\d+")
+    found = re.search(pattern, log)
+    return int(found.group(1)) if found else None
 
 
 ENCODER_ONLY = "encoder"  # a checkpoint's `parts` when it holds only the encoder (a published last.fp16.pt)
