@@ -17,7 +17,7 @@ stages:
       - src/caevpr/models/alexnet_weights.py
       - src/caevpr/models/backbones.py
       - src/caevpr/models/cae.py
-      - src/caevpr/stages/params.py
+      - src/caevpr/config/params.py
       - src/caevpr/report/figures.py
       - src/caevpr/report/output.py
     params:
@@ -54,7 +54,7 @@ stages:
       - src/caevpr/models/alexnet_weights.py
       - src/caevpr/models/backbones.py
       - src/caevpr/models/cae.py
-      - src/caevpr/stages/params.py
+      - src/caevpr/config/params.py
       - src/caevpr/report/figures.py
       - src/caevpr/report/output.py
       - ${data.root}              # (data.test_datasets' roots are tracked through the data params only)
@@ -102,8 +102,8 @@ stages:
       - src/caevpr/models/cae.py
       - src/caevpr/store/extract.py
       - src/caevpr/store/features.py
+      - src/caevpr/config/params.py
       - src/caevpr/stages/features.py
-      - src/caevpr/stages/params.py
       - src/caevpr/report/output.py
       - data/split
       - ${data.root}              # the image contents, not only the paths in data/split
@@ -155,16 +155,14 @@ stages:
       - src/caevpr/models/backbones.py
       - src/caevpr/models/cae.py
       - src/caevpr/models/gram.py
-      - src/caevpr/models/netvlad.py
       - src/caevpr/models/pca.py
       - src/caevpr/models/pooling.py
-      - src/caevpr/store/checkpoints.py
-      - src/caevpr/store/extract.py       # a recipe with jitter makes its colour-jittered copies while it trains
-      - src/caevpr/store/features.py
-      - src/caevpr/store/mapsets.py
-      - src/caevpr/stages/baselines.py
-      - src/caevpr/stages/methods.py
-      - src/caevpr/stages/params.py
+      - src/caevpr/store
+      - src/caevpr/config/params.py
+      - src/caevpr/methods/cae.py
+      - src/caevpr/methods/cae_whiten.py
+      - src/caevpr/methods/context.py
+      - src/caevpr/methods/method.py
       - src/caevpr/stages/train.py
       - src/caevpr/report/figures.py
       - src/caevpr/report/output.py
@@ -257,19 +255,14 @@ stages:
       - src/caevpr/datasets/utm_folders.py
       - src/caevpr/datasets/vpr_bench.py
       - src/caevpr/retrieval/search.py
-      - src/caevpr/models/alexnet_weights.py
-      - src/caevpr/models/backbones.py
-      - src/caevpr/models/cae.py
-      - src/caevpr/models/gram.py
-      - src/caevpr/models/netvlad.py
-      - src/caevpr/models/pca.py
-      - src/caevpr/models/pooling.py
+      - src/caevpr/models
       - src/caevpr/store/checkpoints.py
       - src/caevpr/store/features.py
       - src/caevpr/store/mapsets.py
+      - src/caevpr/store/scores.py
+      - src/caevpr/config/params.py
+      - src/caevpr/methods
       - src/caevpr/stages/baselines.py
-      - src/caevpr/stages/methods.py
-      - src/caevpr/stages/params.py
       - data/split
       - data/features
     params:                       # the PCA dimensions: evaluate.pca_dims and, with equal_dim, every CAE's
@@ -320,10 +313,9 @@ stages:
         - src/caevpr/store/features.py
         - src/caevpr/store/mapsets.py
         - src/caevpr/store/scores.py
-        - src/caevpr/stages/descriptors.py
+        - src/caevpr/config/params.py
+        - src/caevpr/methods
         - src/caevpr/stages/evaluate.py
-        - src/caevpr/stages/methods.py
-        - src/caevpr/stages/params.py
         - data/split
         - data/features
         - data/baselines
@@ -382,12 +374,15 @@ stages:
       - src/caevpr/datasets/uacampus.py
       - src/caevpr/datasets/utm_folders.py
       - src/caevpr/datasets/vpr_bench.py
+      - src/caevpr/retrieval/search.py
       - src/caevpr/retrieval/stats.py
-      - src/caevpr/models/alexnet_weights.py
-      - src/caevpr/models/backbones.py
-      - src/caevpr/models/cae.py
-      - src/caevpr/stages/methods.py
-      - src/caevpr/stages/params.py
+      - src/caevpr/models
+      - src/caevpr/store/checkpoints.py
+      - src/caevpr/store/features.py
+      - src/caevpr/store/mapsets.py
+      - src/caevpr/store/scores.py
+      - src/caevpr/config/params.py
+      - src/caevpr/methods
       - src/caevpr/report
       - data/split
       - reports/eval

@@ -1,5 +1,5 @@
 # Parameters of the caevpr pipeline, grouped by the stage that reads them.
-# Checked by src/caevpr/params.py before any work: an unknown key, a wrong type or an out-of-range
+# Checked by src/caevpr/config/params.py before any work: an unknown key, a wrong type or an out-of-range
 # value stops with a message naming the key. Try a variant without editing: dvc exp run -S split.buffer_m=40
 
 data:                        # the dataset every stage after `demo` reads (only ever read)

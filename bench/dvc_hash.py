@@ -33,7 +33,7 @@ import numpy as np
 def cpu_model() -> str:
     """The CPU's model name (/proc/cpuinfo), else the architecture."""
     try:
-        return next(l.split(":", 1)[1].strip() for l in open("/proc/cpuinfo") if l.startswith("model name"))
+        return next(line.split(":", 1)[1].strip() for line in open("/proc/cpuinfo") if line.startswith("model name"))
     except (OSError, StopIteration):
         return platform.machine()
 

@@ -134,7 +134,8 @@ def main() -> int:
     rows = []
     for name in args.backbones:
         cmd = [sys.executable, __file__, "--child", name, "--images", str(args.images), "--batch", str(args.batch),
-               "--height", str(args.height), "--width", str(args.width), "--repeat", str(args.repeat)] + (["--layers"] if args.layers else [])
+               "--height", str(args.height), "--width", str(args.width), "--repeat", str(args.repeat)] \
+            + (["--layers"] if args.layers else [])
         out = subprocess.run(cmd, capture_output=True, text=True, check=True).stdout
         rows.append(json.loads(out.strip().splitlines()[-1]))
         print(f"{name}: done", file=sys.stderr)

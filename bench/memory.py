@@ -158,7 +158,8 @@ def main() -> int:
     import pandas as pd
 
     rows = []
-    plan = [("prepare", args.vgg16_database)] + [(k, n) for n in args.sizes for k in ("features", "train", "evaluate")] + [("evaluate-vgg16", args.vgg16_database)]
+    plan = [("prepare", args.vgg16_database)] + [(k, n) for n in args.sizes for k in ("features", "train", "evaluate")] \
+        + [("evaluate-vgg16", args.vgg16_database)]
     pca = [("pca", args.pca_maps), ("pca-paper", args.paper_pca_maps)]
     plan = pca if args.only == "pca" else plan + pca
     for kind, n in plan:

@@ -25,12 +25,11 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from caevpr.stages import descriptors
+from caevpr.methods import registry
 from caevpr.stages import evaluate
 from caevpr.stages import features as feature_stage
 from caevpr.store import features
-from caevpr.stages import methods
-from caevpr.stages import params
+from caevpr.config import params
 from caevpr.datasets import split
 
 
@@ -83,7 +82,7 @@ def main() -> int:
         subprocess.run(["dvc", "repro", "train", "baselines"], check=True)
     s = only_test_pairs(split.load("data/split"))
     names = list(s.used())
-    available, _ = methods.listed(P)
+    available, _ = registry.listed(P)
     root = Path(args.dir)
     shutil.rmtree(root, ignore_errors=True)
 
@@ -95,7 +94,7 @@ def main() -> int:
         built.append(f"{label}: {table['images'].sum()} images, {', '.join(sorted(set(table['precision'])))}, "
                      f"{time.perf_counter() - started:.0f} s")
         Pl = P.model_copy(update={"features": fp})
-        ctx, scored = descriptors.load_context(Pl, available, root / label, "data/baselines", "data/models", names)
+        ctx, scored = registry.load_context(Pl, available, root / label, "data/baselines", "data/models", names)
         for pair in s.pairs:
             for m in scored:
                 r = evaluate.evaluate_method(m, ctx, pair, [1], 1, P.evaluate.histogram_bins)

@@ -7,7 +7,7 @@
 # Correct within 2 frames (the paper). Time on a 2-core CPU: see docs/benchmarks.md.
 
 data:
-  kind: nordland             # season folders of frame-numbered images (src/caevpr/nordland.py)
+  kind: nordland             # season folders of frame-numbered images (src/caevpr/datasets/nordland.py)
   root: ../shared/data/nordland_trimmed
   environment: train journey
   skip_unreadable: false

@@ -10,7 +10,7 @@
 # and each cause of a difference from the paper measured (report.differences). Time on 2 cores: docs/benchmarks.md.
 
 data:
-  kind: nordland             # season folders of frame-numbered images (src/caevpr/nordland.py)
+  kind: nordland             # season folders of frame-numbered images (src/caevpr/datasets/nordland.py)
   root: ../shared/data/nordland_trimmed
   environment: train journey
   skip_unreadable: false
@@ -18,7 +18,7 @@ data:
     - {name: summer, condition: summer}
     - {name: winter, condition: winter}
   test_datasets:             # evaluation only: every image is a test image, the CAE never trains on them
-    - kind: gardens_point    # day_left/, day_right/, night_right/ of Image000.jpg ... (src/caevpr/gardens_point.py)
+    - kind: gardens_point    # day_left/, day_right/, night_right/ of Image000.jpg ... (src/caevpr/datasets/gardens_point.py)
       root: ../shared/data/gardens_point_walking
       environment: campus
       traversals:

@@ -184,7 +184,8 @@ def copy_repo(dst: Path, edit: Callable[[dict], None], params_file: str = "param
     """Copy the repository's tracked and untracked-unignored files (no results, no committed long runs'
     checkpoints) into `dst` as a fresh git repository, with `params_file` (edited by `edit`) as its
     params.yaml, committed (dvc exp run needs it)."""
-    files = subprocess.run(["git", "ls-files", "-co", "--exclude-standard"], cwd=ROOT, capture_output=True, text=True, check=True).stdout.split()
+    files = subprocess.run(["git", "ls-files", "-co", "--exclude-standard"], cwd=ROOT, capture_output=True, text=True,
+                           check=True).stdout.split()
     for f in files:
         if f.startswith(("reports/", "runs/")) or f == "dvc.lock" or not (ROOT / f).is_file():
             continue

@@ -228,7 +228,8 @@ def test_a_matconvnet_file_in_another_layer_order_or_shape_is_refused(tmp_path):
     wide.features[0] = torch.nn.Conv2d(3, 64, 11, stride=4)
     wide.features[4] = torch.nn.Conv2d(64, 256, 5, padding=2, groups=2)
     write_simplenn(vgg_sized, wide)
-    with pytest.raises(B.WeightsError, match=r"other\.mat: layer conv1 \(conv1\) has filters \(11, 11, 3, 64\).*expected \(11, 11, 3, 96\)"):
+    with pytest.raises(B.WeightsError,
+                       match=r"other\.mat: layer conv1 \(conv1\) has filters \(11, 11, 3, 64\).*expected \(11, 11, 3, 96\)"):
         B.load_backbone("alexnet_matconvnet", str(vgg_sized))
 
 

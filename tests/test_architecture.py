@@ -13,7 +13,8 @@ import yaml
 ROOT = Path(__file__).resolve().parents[1]
 SRC = ROOT / "src" / "caevpr"
 # lowest first; packages in one tuple are peers and do not import each other
-LAYERS = (("run",), ("datasets", "retrieval"), ("models",), ("store",), ("stages",), ("report", "release"), ("cli",))
+LAYERS = (("run",), ("datasets", "retrieval"), ("models",), ("store", "config"), ("methods",), ("stages",), ("report", "release"),
+          ("cli",))
 RANK = {pkg: i for i, layer in enumerate(LAYERS) for pkg in layer}
 # the stages themselves: called by their notebooks (and tests), imported by no module of the package
 STAGES = {"stages.features", "stages.train", "stages.baselines", "stages.evaluate"}
@@ -78,6 +79,11 @@ def test_imports_go_down_the_layers_never_up_or_sideways():
     assert not wrong, "\n".join(wrong)
 
 
+def test_stages_holds_the_stage_modules_only():
+    """Issue 60: the configuration, the methods and what they share live in their own packages; stages/ is the stages."""
+    assert {m for m in MODULES if m.startswith("stages.")} == STAGES
+
+
 def test_no_module_imports_a_stage():
     wrong = [f"{m}:{line} imports the stage {t}" for m in MODULES for t, _, line in imports(m) if t in STAGES and t != m]
     assert not wrong, "\n".join(wrong)
@@ -112,8 +118,8 @@ def test_no_import_circle():
     except graphlib.CycleError as e:
         pytest.fail(f"import circle: {' -> '.join(e.args[1])}")
     # the method registry sits below the stages that use it; the search below the metrics computed from it
-    assert order.index("stages.methods") < order.index("stages.baselines")
-    assert order.index("stages.methods") < order.index("stages.evaluate")
+    assert order.index("methods.registry") < order.index("stages.baselines")
+    assert order.index("methods.registry") < order.index("stages.evaluate")
     assert "retrieval.metrics" not in graph["retrieval.search"]
 
 

@@ -12,7 +12,7 @@ import torchvision
 from skimage import data as skdata
 
 from caevpr.models import backbones as B
-from caevpr.stages.params import BackboneName
+from caevpr.config.params import BackboneName
 
 # ImageNet class indices of the three domestic-cat classes (tabby, tiger cat, Egyptian cat)
 CAT_CLASSES = {281, 282, 285}
@@ -185,7 +185,8 @@ def test_random_weights_only_by_name_and_reproducible():
 def test_preprocessing_conventions():
     white = torch.full((1, 3, 1, 1), 255.0)
     black = torch.zeros(1, 3, 1, 1)
-    assert torch.allclose(B.PREPROCESS["inception"](white), torch.ones(1)) and torch.allclose(B.PREPROCESS["inception"](black), -torch.ones(1))
+    assert torch.allclose(B.PREPROCESS["inception"](white), torch.ones(1))
+    assert torch.allclose(B.PREPROCESS["inception"](black), -torch.ones(1))
     mean = torch.tensor([0.485, 0.456, 0.406]).view(1, 3, 1, 1)
     std = torch.tensor([0.229, 0.224, 0.225]).view(1, 3, 1, 1)
     assert torch.allclose(B.PREPROCESS["torchvision"](white), (1 - mean) / std, atol=1e-5)

@@ -15,7 +15,7 @@ from caevpr.store import features as F
 from caevpr.datasets import split as S
 from caevpr.datasets.traversal import Degradation, Traversal
 from caevpr.datasets.images import degraded, read_image
-from caevpr.stages.params import ParamsError, parse
+from caevpr.config.params import ParamsError, parse
 from conftest import ROOT, copy_repo, dvc, smooth_rgb
 
 import yaml

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from caevpr.datasets import town
-from caevpr.stages import params
+from caevpr.config import params
 from caevpr.datasets import robotcar
 from caevpr.datasets.traversal import EvalPair, Traversal
 from caevpr.datasets.images import read_image
@@ -73,7 +73,7 @@ def test_generate_writes_the_robotcar_sdk_layout(tmp_path):
 
 def test_the_town_is_rendered_only_when_the_run_reads_it(tmp_path):
     """configs/nordland.yaml reads real data: its demo stage leaves a note, not minutes of rendering."""
-    from caevpr.stages import params
+    from caevpr.config import params
     from conftest import ROOT
 
     assert town.needed(params.load(ROOT / "params.yaml"), "data/demo")

@@ -6,7 +6,7 @@ import pandas as pd
 import pytest
 
 from caevpr.report import differences as D
-from caevpr.stages.params import ParamsError, load, parse
+from caevpr.config.params import ParamsError, load, parse
 from caevpr.report.pair_results import PairResults
 from caevpr.retrieval.stats import average_precision, mean_interval, resample_indices
 
@@ -64,7 +64,8 @@ def test_two_methods_on_one_pair_are_compared_query_by_query():
     better[rng.choice(np.flatnonzero(~c), 60, replace=False)] = True  # 60 more queries right
     results = {"a__b": _results("a__b", {"cae x 4_c1_s43": (c, s), "cae x 4_c1_authors_s43": (better, s)})}
     sp = _Split({"a__b": IMAGES})
-    e = D.effect("recipe", D.scored(results, sp, "a__b", "cae x 4_c1_s43", "a"), D.scored(results, sp, "a__b", "cae x 4_c1_authors_s43", "b"))
+    e = D.effect("recipe", D.scored(results, sp, "a__b", "cae x 4_c1_s43", "a"),
+                 D.scored(results, sp, "a__b", "cae x 4_c1_authors_s43", "b"))
     assert e.r1.value == pytest.approx(60 / N) and e.r1.low > 0.1 and e.r1_p < 0.01
     assert e.ap.value == pytest.approx(average_precision(better, s)[0] - average_precision(c, s)[0])
     # paired: the difference's interval is narrower than B's own R@1 interval in the same blocks

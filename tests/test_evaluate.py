@@ -12,9 +12,10 @@ from sklearn.decomposition import PCA
 from caevpr.models import pooling
 from caevpr.models import pca
 from caevpr.models import projection
-from caevpr.stages import descriptors
+from caevpr.methods import registry
 from caevpr.stages import evaluate
-from caevpr.stages import methods as MT
+from caevpr.methods import cae as cae_family
+from caevpr.methods.pca import pca_dimensions
 from caevpr.report import pair_results, paper_figures, tables
 from caevpr.retrieval import search
 from caevpr.store import mapsets
@@ -52,7 +53,8 @@ def test_gram_pca_matches_scikit_learn_pca(tmp_path):
         fitted = pca.fit_pca(maps, 5, **kw)
         assert fitted.components.shape == (5, d), kw
         np.testing.assert_allclose(fitted.explained_variance, ref.explained_variance_, rtol=1e-4, err_msg=str(kw))
-        np.testing.assert_allclose(np.abs(fitted.components @ ref.components_.T), np.eye(5), atol=1e-3, err_msg=str(kw))  # a float32 Gram matrix
+        # a float32 Gram matrix
+        np.testing.assert_allclose(np.abs(fitted.components @ ref.components_.T), np.eye(5), atol=1e-3, err_msg=str(kw))
         np.testing.assert_allclose(fitted.mean, ref.mean_, atol=1e-6, err_msg=str(kw))
     # capped at the rank of the centred training maps (N - 1), every component still of unit length
     full = pca.fit_pca(maps, 500)
@@ -116,12 +118,12 @@ def test_evaluation_and_report_from_saved_results(tmp_path):
     _run(tmp_path, "model", _params(epochs=2))
     split, stores = _world(tmp_path / "again")
     pair = split.pair("day", "night", "test")
-    ctx = descriptors.Context(stores={"synthetic": stores})
+    ctx = registry.Context(stores={"synthetic": stores})
     ctx.pcas[("synthetic", 4)] = pca.fit_pca(mapsets.region_set(split, stores, "train"), 4)
     ctx.caes[CFG.name] = checkpoints.load_model(tmp_path / "model" / checkpoints.LAST, stores["day"].shape[1:])
-    methods = [MT.Method("raw", "synthetic", 8 * 16 * 12), MT.Method("gem", "synthetic", 8),
-               MT.Method("pca_whiten", "synthetic", 4, config="4"), MT.Method("pca_whiten_reg", "synthetic", 4, config="4"),
-               MT.Method("cae", "synthetic", 4, config=CFG.name)]
+    methods = [registry.Method("raw", "synthetic", 8 * 16 * 12), registry.Method("gem", "synthetic", 8),
+               registry.Method("pca_whiten", "synthetic", 4, config="4"), registry.Method("pca_whiten_reg", "synthetic", 4, config="4"),
+               registry.Method("cae", "synthetic", 4, config=CFG.name)]
     val_pair = split.validation_pair("day", "night")
     assert val_pair.region == "val" and split.validation_pair("night", "day") is None
     results = [evaluate.evaluate_method(m, ctx, pair, (1, 5, 10), keep=3, bins=20, validation_pair=val_pair) for m in methods]
@@ -129,7 +131,7 @@ def test_evaluation_and_report_from_saved_results(tmp_path):
     assert raw.recall[1] > 0.9  # the synthetic places are easy for the raw map
     assert raw.distances.true_counts.sum() == sum(len(p) for p in pair.positives)
     assert raw.distances.true_counts.sum() + raw.distances.false_counts.sum() == pair.n_queries * len(pair.database)
-    missing = [MT.Method("netvlad", "vgg16", 4096, missing="a checkpoint")]
+    missing = [registry.Method("netvlad", "vgg16", 4096, missing="a checkpoint")]
     plan = evaluate.block_plan(results, pair)
     assert plan.window == 3 and plan.block >= 3  # frames +-1: three correct database images per query
     evaluate.add_intervals(results, plan, (1, 5, 10))
@@ -138,8 +140,8 @@ def test_evaluation_and_report_from_saved_results(tmp_path):
     for m, r in zip(methods, results):  # the test pair's database descriptors, reused: as if made afresh
         assert r.validation == pytest.approx(evaluate.validate(m, ctx, val_pair, (1, 5, 10)))
     for m in methods[2:4]:  # the PCA codes made once for the PCA kinds: the descriptors map_fn gives, exactly
-        made = descriptors.descriptors(m, ctx, pair.database).values
-        direct = by_chunks(stores["day"], stores["day"].rows(pair.database.images), descriptors.map_fn(m, ctx), ctx.chunk)
+        made = registry.descriptors(m, ctx, pair.database).values
+        direct = by_chunks(stores["day"], stores["day"].rows(pair.database.images), registry.map_fn(m, ctx), ctx.chunk)
         np.testing.assert_array_equal(made, search.l2_normalise(direct))
     evaluate.write_results(pair, results, missing, tmp_path / "eval" / pair.name, tmp_path / "plots" / pair.name,
                     tmp_path / "metrics.json", plan=plan, validation=validation, validation_pair=val_pair)
@@ -193,12 +195,12 @@ def test_evaluation_and_report_from_saved_results(tmp_path):
 
 @pytest.mark.parametrize("config", ["params.yaml", "configs/paper.yaml"])
 def test_listed_cae_dimensions_are_those_of_the_models(config):
-    from caevpr.stages import params
+    from caevpr.config import params
     from caevpr.models.backbones import output_shape
     from caevpr.models.cae import CAE, CAEConfig
 
     P = params.load(ROOT / config)
-    available, _ = MT.listed(P)
+    available, _ = registry.listed(P)
     caes = [m for m in available if m.kind == "cae"]
     assert len(caes) == len(P.train.backbones) * len(P.train.d3) * len(P.train.variants) * len(P.train.seeds)
     for m in caes[:: max(1, len(caes) // 6)]:
@@ -211,28 +213,28 @@ def test_listed_cae_dimensions_are_those_of_the_models(config):
 def test_pcas_capped_to_the_same_dimension_are_scored_once():
     """configs/paper.yaml asks for PCA to 256, 1024 and 4096; on fewer training maps all three are the same
     PCA, which Table 3 used to list three times."""
-    asked = [MT.Method(k, "vgg16", d, config=str(d)) for d in (256, 1024, 4096) for k in ("pca", "pca_whiten")]
-    capped = [MT.Method(m.kind, m.backbone, min(m.dim, 200), config=m.config) for m in asked]
-    kept = MT.distinct([MT.Method("raw", "vgg16", 9), *capped, MT.Method("cae", "vgg16", 8, config="a"),
-                       MT.Method("cae", "vgg16", 8, config="b")])
+    asked = [registry.Method(k, "vgg16", d, config=str(d)) for d in (256, 1024, 4096) for k in ("pca", "pca_whiten")]
+    capped = [registry.Method(m.kind, m.backbone, min(m.dim, 200), config=m.config) for m in asked]
+    kept = registry.distinct([registry.Method("raw", "vgg16", 9), *capped, registry.Method("cae", "vgg16", 8, config="a"),
+                       registry.Method("cae", "vgg16", 8, config="b")])
     assert [(m.kind, m.config, m.dim) for m in kept] == [("raw", "", 9), ("pca", "256", 200), ("pca_whiten", "256", 200),
                                                          ("cae", "a", 8), ("cae", "b", 8)]
-    white = [MT.Method("cae_whiten", "vgg16", 547, config=f"vgg16_8-8-8_c1_s43+w{d}") for d in (1024, 4096)]  # both capped
-    assert [m.config for m in MT.distinct(white)] == ["vgg16_8-8-8_c1_s43+w1024"]
-    assert len(MT.distinct(asked)) == 6  # uncapped, every dimension is its own descriptor
+    white = [registry.Method("cae_whiten", "vgg16", 547, config=f"vgg16_8-8-8_c1_s43+w{d}") for d in (1024, 4096)]  # both capped
+    assert [m.config for m in registry.distinct(white)] == ["vgg16_8-8-8_c1_s43+w1024"]
+    assert len(registry.distinct(asked)) == 6  # uncapped, every dimension is its own descriptor
 
 
 def test_equal_dimension_baselines_fit_pca_at_every_trained_caes_size():
-    from caevpr.stages import params
+    from caevpr.config import params
 
     P = params.load("params.yaml")
-    dims = MT.pca_dimensions(P, "efficientnet_lite0")
-    cae_dims = {m.dim for m in MT.cae_methods(P, "efficientnet_lite0")}
+    dims = pca_dimensions(P, "efficientnet_lite0")
+    cae_dims = {m.dim for m in cae_family.cae_methods(P, "efficientnet_lite0")}
     assert cae_dims == {1024, 4096} and cae_dims <= set(dims) and set(P.evaluate.pca_dims) <= set(dims)
-    listed = {(m.kind, m.dim) for m in MT.listed(P)[0]}
+    listed = {(m.kind, m.dim) for m in registry.listed(P)[0]}
     assert {("pca", 4096), ("pca_whiten", 4096), ("pca_whiten", 1024)} <= listed
     off = P.model_copy(update={"evaluate": P.evaluate.model_copy(update={"equal_dim": False})})
-    assert MT.pca_dimensions(off, "efficientnet_lite0") == P.evaluate.pca_dims
+    assert pca_dimensions(off, "efficientnet_lite0") == P.evaluate.pca_dims
 
 
 def test_the_random_projection_is_reproducible_and_keeps_similarities():
@@ -242,17 +244,18 @@ def test_the_random_projection_is_reproducible_and_keeps_similarities():
     rp = projection.RandomProjection(512)
     z = rp.project(maps)
     assert z.shape == (6, 512) and np.allclose(np.linalg.norm(z, axis=1), 1, atol=1e-5)
-    assert np.array_equal(z, projection.RandomProjection(512).project(maps)) and not np.allclose(z, projection.RandomProjection(512, seed=1).project(maps))
+    assert np.array_equal(z, projection.RandomProjection(512).project(maps))
+    assert not np.allclose(z, projection.RandomProjection(512, seed=1).project(maps))
     streamed = projection.RandomProjection(512)
     object.__setattr__(streamed, "HOLD_BYTES", 0)  # as for a matrix too big to hold: drawn block by block
     assert np.allclose(streamed.project(maps), z, atol=1e-5)
     x = maps.reshape(6, -1)
     x = x / np.linalg.norm(x, axis=1, keepdims=True)
     assert np.abs(z @ z.T - x @ x.T).max() < 0.15  # Johnson-Lindenstrauss: cosines kept to about 1/sqrt(512)
-    from caevpr.stages import params
+    from caevpr.config import params
 
     P = params.load("params.yaml")
-    assert {("rp", 1024), ("rp", 4096)} <= {(m.kind, m.dim) for m in MT.listed(P)[0]}
+    assert {("rp", 1024), ("rp", 4096)} <= {(m.kind, m.dim) for m in registry.listed(P)[0]}
 
 
 def test_projecting_a_pairs_maps_together_has_the_law_of_one_drawn_gaussian_matrix(tmp_path):
@@ -270,8 +273,8 @@ def test_projecting_a_pairs_maps_together_has_the_law_of_one_drawn_gaussian_matr
     assert np.abs(drawn - together).max() < 0.15
     # the evaluation projects a pair's database and queries together when they are fewer maps than the dimension
     pair = split.pair("day", "night", "test")
-    ctx = descriptors.Context(stores={"synthetic": stores})
-    db, q = evaluate.pair_descriptors(MT.Method("rp", "synthetic", 512, config="512"), ctx, pair)
+    ctx = registry.Context(stores={"synthetic": stores})
+    db, q = evaluate.pair_descriptors(registry.Method("rp", "synthetic", 512, config="512"), ctx, pair)
     assert db.values.shape == (len(pair.database), 512) and q.values.shape == (pair.n_queries, 512)
 
 
@@ -283,29 +286,30 @@ def test_a_whitened_caes_codes_and_a_pairs_gram_root_are_made_once_and_are_what_
     _run(tmp_path, "model", _params(epochs=1))
     split, stores = _world(tmp_path / "again")
     pair = split.pair("day", "night", "test")
-    ctx = descriptors.Context(stores={"synthetic": stores})
+    ctx = registry.Context(stores={"synthetic": stores})
     ctx.caes[CFG.name] = checkpoints.load_model(tmp_path / "model" / checkpoints.LAST, stores["day"].shape[1:])
-    cae = MT.Method("cae", "synthetic", 4, config=CFG.name)
-    fit = pca.fit_pca(mapsets.region_set(split, stores, "train"), 3, transform=descriptors.map_fn(cae, ctx))
-    white = [MT.Method("cae_whiten", "synthetic", d, config=f"{CFG.name}+w{d}") for d in (3, 2)]
+    cae = registry.Method("cae", "synthetic", 4, config=CFG.name)
+    fit = pca.fit_pca(mapsets.region_set(split, stores, "train"), 3, transform=registry.map_fn(cae, ctx))
+    white = [registry.Method("cae_whiten", "synthetic", d, config=f"{CFG.name}+w{d}") for d in (3, 2)]
     ctx.pcas[("cae", CFG.name)] = fit
     for m in white:
         ctx.pcas[("cae", m.config)] = fit.truncated(m.dim)
-    monkeypatch.setitem(descriptors.CHUNK, "cae", 3)  # several chunks per traversal
+    monkeypatch.setattr(cae_family.FAMILY, "chunk", 3)  # several chunks per traversal
     for m in (cae, *white):
         for trav in (pair.database, pair.query):
             store = stores[trav.name]
-            alone = by_chunks(store, store.rows(trav.images), descriptors.map_fn(m, ctx), 3)
-            np.testing.assert_array_equal(descriptors.descriptors(m, ctx, trav).values, search.l2_normalise(alone), err_msg=f"{m.name} {trav.name}")
+            alone = by_chunks(store, store.rows(trav.images), registry.map_fn(m, ctx), 3)
+            np.testing.assert_array_equal(registry.descriptors(m, ctx, trav).values, search.l2_normalise(alone),
+                                          err_msg=f"{m.name} {trav.name}")
     assert sorted(k[1] for k in ctx.cae_codes) == ["day", "night"]  # one encoding per traversal, for three methods
-    before = {t.name: descriptors.descriptors(white[0], ctx, t).values for t in (pair.database, pair.query)}
-    monkeypatch.setattr(descriptors, "CAE_CODES_BYTES", 1)  # over its budget the cache keeps the newest only
+    before = {t.name: registry.descriptors(white[0], ctx, t).values for t in (pair.database, pair.query)}
+    monkeypatch.setattr(cae_family, "CAE_CODES_BYTES", 1)  # over its budget the cache keeps the newest only
     ctx.cae_codes.clear()
     for trav in (pair.database, pair.query):
-        np.testing.assert_array_equal(descriptors.descriptors(white[0], ctx, trav).values, before[trav.name])
+        np.testing.assert_array_equal(registry.descriptors(white[0], ctx, trav).values, before[trav.name])
         assert [k[1] for k in ctx.cae_codes] == [trav.name]
     for dim in (512, 1024):  # more dimensions than the pair has maps: projected together
-        db, q = evaluate.pair_descriptors(MT.Method("rp", "synthetic", dim, config=str(dim)), ctx, pair)
+        db, q = evaluate.pair_descriptors(registry.Method("rp", "synthetic", dim, config=str(dim)), ctx, pair)
         parts = [(stores[t.name], stores[t.name].rows(t.images)) for t in (pair.database, pair.query)]
         alone = projection.RandomProjection(dim).project_together(mapsets.MapSet.of(parts))
         np.testing.assert_array_equal(np.concatenate([db.values, q.values]), search.l2_normalise(alone))
@@ -323,20 +327,21 @@ def test_a_methods_saved_scores_are_taken_up_for_its_identity_only(tmp_path, mon
     _run(tmp_path, "model", _params(epochs=1))
     split, stores = _world(tmp_path / "again")
     pair, val_pair = split.pair("day", "night", "test"), split.validation_pair("day", "night")
-    ctx = descriptors.Context(stores={"synthetic": stores})
+    ctx = registry.Context(stores={"synthetic": stores})
     maps = mapsets.region_set(split, stores, "train")
     ctx.pcas[("synthetic", 4)] = pca.fit_pca(maps, 4)
     ctx.caes[CFG.name] = checkpoints.load_model(tmp_path / "model" / checkpoints.LAST, stores["day"].shape[1:])
-    methods = [MT.Method("raw", "synthetic", 8 * 16 * 12), MT.Method("pca_whiten", "synthetic", 4, config="4"),
-               MT.Method("cae", "synthetic", 4, config=CFG.name)]
+    methods = [registry.Method("raw", "synthetic", 8 * 16 * 12), registry.Method("pca_whiten", "synthetic", 4, config="4"),
+               registry.Method("cae", "synthetic", 4, config=CFG.name)]
     ctx.made_from = {"raw synthetic": {}, "pca_whiten synthetic 4": {"training maps": maps.fingerprint(), "asked": 4, "components": 4},
                      methods[2].name: {"weights": scores.weights_digest(ctx.caes[CFG.name])}}
     folder = tmp_path / "scores" / pair.name
     scored = []
     real_score = evaluate._score
     monkeypatch.setattr(evaluate, "_score", lambda m, *a: scored.append(m.name) or real_score(m, *a))
-    run = lambda p=pair: [evaluate.evaluate_method(m, ctx, p, (1, 5), keep=3, bins=20, validation_pair=val_pair, saved=folder)
-                          for m in methods]  # noqa: E731
+    def run(p=pair):
+        return [evaluate.evaluate_method(m, ctx, p, (1, 5), keep=3, bins=20, validation_pair=val_pair, saved=folder) for m in methods]
+
     first = run()
     assert scored == [m.name for m in methods] and sorted(f.name for f in folder.glob("*.npz")) == sorted(
         scores.key_of(m.name) + ".npz" for m in methods)
@@ -367,30 +372,30 @@ def test_a_methods_saved_scores_are_taken_up_for_its_identity_only(tmp_path, mon
     run(fewer)
     assert scored == ["raw synthetic"] and scores.load(folder, scores.key_of("raw synthetic"), evaluate.score_identity(
         methods[0], ctx, fewer, (1, 5), 3, 20, val_pair)) is not None
-    assert evaluate.score_identity(MT.Method("netvlad", "vgg16", 4096), ctx, pair, (1, 5), 3, 20) is None
+    assert evaluate.score_identity(registry.Method("netvlad", "vgg16", 4096), ctx, pair, (1, 5), 3, 20) is None
 
 def test_every_seed_of_a_configuration_is_its_own_method_of_one_group():
-    from caevpr.stages import params
+    from caevpr.config import params
 
     raw = yaml.safe_load((ROOT / "params.yaml").read_text())
     raw["train"].update(d3=[32], seeds=[43, 7])
     P = params.parse(raw, "params.yaml")
-    caes = [m for m in MT.listed(P)[0] if m.kind == "cae"]
+    caes = [m for m in registry.listed(P)[0] if m.kind == "cae"]
     assert [m.name for m in caes] == ["cae efficientnet_lite0 128-128-32_c1_s43", "cae efficientnet_lite0 128-128-32_c1_s7"]
     assert [m.seed for m in caes] == [43, 7] and {m.group for m in caes} == {"cae efficientnet_lite0 128-128-32_c1"}
     assert {m.label for m in caes} == {"OursE 128-128-32 c1 (1024-d)"} and {m.shape for m in caes} == {"128-128-32_c1"}
-    assert MT.pca_dimensions(P, "efficientnet_lite0") == [256, 1024]  # the CAEs' 1024 once
+    assert pca_dimensions(P, "efficientnet_lite0") == [256, 1024]  # the CAEs' 1024 once
 
 
 def test_every_c1_cae_is_also_listed_with_its_codes_whitened_at_its_size_and_1024():
     """OursA + whitening (issue 43, beyond the paper): per c1 CAE and seed, its codes PCA-whitened at its own
     dimension and at 1024; grouped over seeds like the CAE, never a c2 one, and off with evaluate.whiten_caes."""
-    from caevpr.stages import params
+    from caevpr.config import params
 
     raw = yaml.safe_load((ROOT / "params.yaml").read_text())
     raw["train"].update(d3=[32, 128], seeds=[43, 7], variants=["c1", "c2"])
     P = params.parse(raw, "params.yaml")
-    white = [m for m in MT.listed(P)[0] if m.kind == "cae_whiten"]
+    white = [m for m in registry.listed(P)[0] if m.kind == "cae_whiten"]
     assert [m.name for m in white] == [f"cae_whiten efficientnet_lite0 128-128-{d3}_c1_s{s}+w{d}"
                                        for d3, s, d in ((32, 43, 1024), (32, 7, 1024), (128, 43, 1024), (128, 43, 4096),
                                                         (128, 7, 1024), (128, 7, 4096))]
@@ -399,4 +404,4 @@ def test_every_c1_cae_is_also_listed_with_its_codes_whitened_at_its_size_and_102
     assert m.group == "cae_whiten efficientnet_lite0 128-128-128_c1+w4096" and m.shape == "128-128-128_c1+w4096"
     assert m.label == "OursE 128-128-128 c1 + whitening (4096-d)" and m.curve_label.endswith(" seed 43")
     raw["evaluate"]["whiten_caes"] = False
-    assert not [m for m in MT.listed(params.parse(raw, "params.yaml"))[0] if m.kind == "cae_whiten"]
+    assert not [m for m in registry.listed(params.parse(raw, "params.yaml"))[0] if m.kind == "cae_whiten"]

@@ -10,7 +10,8 @@ import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
 import pytest  # noqa: E402
 
-from caevpr.report import figures, pair_results, paper_figures
+from caevpr.methods import registry  # noqa: E402
+from caevpr.report import colours, figures, pair_results, paper_figures
 from caevpr.report import tables  # noqa: E402
 from conftest import ROOT  # noqa: E402
 
@@ -50,11 +51,11 @@ def test_figure5_draws_each_family_over_its_own_dimensions_and_single_sizes_as_r
                                                         else k == family["label"].iloc[0].rsplit(" (", 1)[0]))
             assert list(line.get_xdata()) == sorted(family["dim"]), (pair, kind)
             assert np.allclose(line.get_ydata(), family.sort_values("dim")["AP"])
-            assert _same(line.get_color(), figures.family_colour(kind))
+            assert _same(line.get_color(), colours.family_colour(kind))
         for _, row in here[here["kind"].isin(["raw", "gem", "max", "avg"])].iterrows():
             line = lines[f"{row['label']} (one size)"]
-            assert np.allclose(line.get_ydata(), row["AP"]) and _same(line.get_color(), figures.family_colour(row["kind"]))
-    assert len({figures.FAMILY_COLOURS[k] for k in ("raw", "gem", "max", "avg", "pca", "pca_whiten", "rp", "cae")}) == 8
+            assert np.allclose(line.get_ydata(), row["AP"]) and _same(line.get_color(), colours.family_colour(row["kind"]))
+    assert len({registry.colour(k) for k in registry.kinds()}) == len(registry.kinds())
 
 
 def test_figure7_colours_each_method_by_its_family(results):
@@ -65,7 +66,7 @@ def test_figure7_colours_each_method_by_its_family(results):
         if line.get_linestyle() == "None":
             continue  # the stars
         m = next(x for x in first.values() if line.get_label().startswith(x["label"] + ":"))
-        base = np.array(mcolors.to_rgb(figures.FAMILY_COLOURS[figures.family(m["kind"], m["group"])]))
+        base = np.array(mcolors.to_rgb(registry.colour(m["kind"], m["group"])))
         got = np.array(mcolors.to_rgb(line.get_color()))
         t = (got - base) / np.where(1 - base > 1e-9, 1 - base, 1)  # a shade: the base moved towards white
         assert np.allclose(t[1 - base > 1e-9], t[1 - base > 1e-9][0], atol=1e-6) and 0 <= t.max() <= 0.56, m["label"]

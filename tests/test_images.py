@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from caevpr.datasets import registry
-from caevpr.stages import params
+from caevpr.config import params
 from caevpr.datasets.images import IMAGE_SUFFIXES, UnreadableImageError, check_readable, read_image
 from conftest import smooth_rgb
 

@@ -207,3 +207,20 @@ def test_the_readme_headline_is_a_published_runs_headline_table():
     assert blocks, "README.md: no <!-- headline: docs/results/<name>/headline.md --> ... <!-- /headline --> block"
     for path, shown in blocks:
         assert shown.strip() == (ROOT / path).read_text().strip(), f"README.md's headline is not {path} as published"
+
+
+PACKAGE_PATH = re.compile(r"(?<![\w./-])((?:run|datasets|retrieval|models|store|config|methods|stages|report|release|cli)"
+                          r"/[\w/-]*\w\.(?:py|csv))")
+COMMENTED = [ROOT / "params.yaml", ROOT / "dvc.yaml", *sorted((ROOT / "configs").glob("*.yaml")),
+             *sorted((ROOT / "src").rglob("*.py"))]
+
+
+@pytest.mark.parametrize("source", COMMENTED, ids=lambda p: p.relative_to(ROOT).as_posix())
+def test_every_path_a_comment_or_docstring_names_exists(source):
+    """Issue 60: the repository paths (src/..., tests/..., configs/...) a source file, params.yaml, dvc.yaml or a
+    configuration names, and in the package the paths it names within it (stages/evaluate.py), exist."""
+    text = source.read_text()
+    named = [p for kind, p in _named_paths(text) if kind == "path"]
+    missing = [p for p in named if not (ROOT / p).exists()]
+    missing += [p for p in PACKAGE_PATH.findall(text) if not (ROOT / "src/caevpr" / p).exists()]
+    assert not missing, f"{source.relative_to(ROOT)} names paths that do not exist: {missing}"

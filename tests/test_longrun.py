@@ -154,7 +154,7 @@ def test_bad_run_files_are_named(repo, capsys):
 def test_each_committed_long_run_makes_valid_params(run, tmp_path, monkeypatch):
     """runs/<name>/run.yaml over its configuration gives a params.yaml that params.load accepts, with the keys
     it sets (a key the configuration lacks, or a value params.py rejects, fails here rather than hours later)."""
-    from caevpr.stages import params
+    from caevpr.config import params
 
     spec = yaml.safe_load((ROOT / "runs" / run / "run.yaml").read_text())
     (tmp_path / "params.yaml").write_text(longrun.params_of(ROOT / "runs" / run, ROOT))

@@ -3,9 +3,9 @@ import numpy as np
 import pytest
 import torch
 
-from caevpr.stages import params
+from caevpr.config import params
 from caevpr.models.backbones import WeightsError
-from caevpr.stages.methods import listed
+from caevpr.methods.registry import listed
 from caevpr.models.netvlad import NetVLAD, load_netvlad
 from conftest import ROOT
 

@@ -3,7 +3,8 @@
 The test loads the paper's configuration and changes only what a miniature must: the dataset roots (to
 fixtures written in each exact on-disk layout), the input resolution, the image counts, the epochs, the
 batch size and the `d3` list (two values). AlexNet's weights are a MatConvNet SimpleNN file in the layout of
-`imagenet-caffe-alex.mat` (random values: the real file cannot be downloaded offline). Everything else is the paper's: the five RobotCar runs by their names in the SDK layout (the demo
+`imagenet-caffe-alex.mat` (random values: the real file cannot be downloaded offline). Everything else is the
+paper's: the five RobotCar runs by their names in the SDK layout (the demo
 town rendered at 96x72 and driven five times under the runs' conditions), Nordland (frames of the real
 ../shared/data copy, linked in place) and UACampus (a `gt.mat` fixture) as evaluation-only datasets, the six
 pairs of Table 1, VGG16 and AlexNet, c1 and c2, PCA to 256/1024/4096, and NetVLAD from a checkpoint in
@@ -28,7 +29,7 @@ import yaml
 from caevpr.models import backbones as B
 from caevpr.datasets import registry
 from caevpr.datasets import town
-from caevpr.stages import params
+from caevpr.config import params
 from caevpr.datasets import split
 from caevpr.datasets.images import read_image
 from caevpr.datasets.robotcar import AUTHORS_CSV, IMAGE_DIR

@@ -4,8 +4,8 @@ import copy
 import pytest
 import yaml
 
-from caevpr.stages import params
-from caevpr.stages.params import ParamsError, parse
+from caevpr.config import params
+from caevpr.config.params import ParamsError, parse
 from conftest import ROOT
 
 
@@ -163,7 +163,7 @@ def test_the_old_single_seed_key_says_what_replaced_it(raw):
 
 
 def test_extra_runs_are_new_cached_and_listed_with_the_others(raw):
-    from caevpr.stages.methods import cae_methods
+    from caevpr.methods.cae import cae_methods
 
     b = raw["train"]["backbones"][0]
     raw["train"]["extra"] = [{"backbone": b, "d1": 128, "d2": 128, "d3": 128, "variant": "c1", "seed": 44}]
@@ -179,7 +179,7 @@ def test_extra_runs_are_new_cached_and_listed_with_the_others(raw):
 
 
 def test_recipe_runs_train_beside_the_extra_ones_with_their_own_settings(raw):
-    from caevpr.stages.methods import cae_methods
+    from caevpr.methods.cae import cae_methods
 
     b = raw["train"]["backbones"][0]
     raw["train"]["extra"] = [{"backbone": b, "d1": 128, "d2": 128, "d3": 128, "variant": "c1", "seed": 44}]

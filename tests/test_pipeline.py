@@ -12,7 +12,7 @@ import torch
 import yaml
 
 from caevpr.store import checkpoints as T
-from caevpr.stages.configuration import pipeline_outputs, strays
+from caevpr.config.command import pipeline_outputs, strays
 from conftest import copy_repo, dvc
 
 pytestmark = pytest.mark.pipeline
@@ -49,14 +49,15 @@ def test_repro_runs_every_stage_then_is_a_no_op(repo, log):
               f"reports/03_train_{CONFIG}.html", f"reports/figures/train_{CONFIG}.png", f"reports/train/{CONFIG}.csv",
               f"data/models/{CONFIG}/last.pt", f"data/models/{CONFIG}/best.pt", f"data/models/{CONFIG}/whitening.npz",
               "data/baselines/efficientnet_lite0/pca-256.npz", "reports/eval/night__snow/metrics.json",
-              "reports/plots/night__snow/pr.csv", "reports/tables/validation_curves.csv", "reports/metrics/eval_night__snow.json", "reports/06_report.html",
+              "reports/plots/night__snow/pr.csv", "reports/tables/validation_curves.csv", "reports/metrics/eval_night__snow.json",
+              "reports/06_report.html",
               "reports/tables/table2_ablation.md", "reports/tables/table3_results.md",
               "reports/figures/fig1_examples.jpg", "reports/index.html",
               *[f"reports/figures/{f}.{ext}" for f in ("fig5_ap_vs_dimension", "fig6_distance_distributions",
                                                        "fig7_precision_recall") for ext in ("png", "pdf")]):
         assert (repo / f).is_file(), f
     assert "dbNight vs. qSnow" in (repo / "reports/tables/table1_datasets.md").read_text()
-    assert "PCA-fitted" not in log  # every evaluate stage loads the whitening the train stage made (baselines.code_whitening)
+    assert "PCA-fitted" not in log  # every evaluate stage loads the whitening the train stage made (methods/cae_whiten.py, code_whitening)
     assert json.loads((repo / STORE / "snow/index.json").read_text())["shape"][1:] == [112, 16, 12]
     summary = json.loads((repo / f"reports/metrics/train_{CONFIG}.json").read_text())
     assert summary["epochs"] == 2 and summary["dim"] == 4 * 1 * 1 and 0 <= summary["val_r1"] <= 1
@@ -154,7 +155,8 @@ def test_dvc_plots_show_draws_one_chart_per_pair_and_one_of_every_validation_cur
     spec = shown["reports/plots/night__snow/pr.csv"][0]["content"]
     assert spec["encoding"]["color"]["field"] == "method"
     curve_labels = {m["label"] + (f" seed {m['seed']}" if m["kind"] in ("cae", "cae_whiten") else "") for m in methods.values()}
-    assert {d["method"] for d in spec["data"]["values"]} == curve_labels  # one curve per trained CAE (and its whitened codes), not per group
+    # one curve per trained CAE (and its whitened codes), not per group
+    assert {d["method"] for d in spec["data"]["values"]} == curve_labels
     curves = shown["reports/tables/validation_curves.csv"][0]["content"]["data"]["values"]
     assert {d["configuration"] for d in curves} == {CONFIG} and {float(d["epoch"]) for d in curves} == {0, 1, 2}
 
@@ -168,10 +170,9 @@ def test_caevpr_describe_gives_the_evaluations_descriptors_and_match_its_recall(
     import h5py
     import numpy as np
 
-    from caevpr.stages import descriptors
+    from caevpr.methods import registry
     from caevpr.store import features
-    from caevpr.stages import methods
-    from caevpr.stages import params
+    from caevpr.config import params
     from caevpr.datasets import split
 
     P = params.load(repo / "params.yaml")
@@ -181,15 +182,17 @@ def test_caevpr_describe_gives_the_evaluations_descriptors_and_match_its_recall(
     for role, trav in (("database", pair.database), ("queries", pair.query)):
         lists[role] = tmp_path / f"{role}_images.txt"  # not <out>.txt: describe writes the names there
         lists[role].write_text("".join(f"{repo / img}\n" for img in trav.images))
-    run = lambda *a: subprocess.run([sys.executable, "-m", "caevpr", *a], cwd=repo, capture_output=True, text=True)
+    def run(*a):
+        return subprocess.run([sys.executable, "-m", "caevpr", *a], cwd=repo, capture_output=True, text=True)
+
     for role, ext in (("database", "npy"), ("queries", "npy"), ("queries", "h5")):
         out = run("describe", "--model", f"data/models/{CONFIG}", str(lists[role]), "--out", str(tmp_path / f"{role}.{ext}"))
         assert out.returncode == 0, out.stderr
-    cae = next(m for m in methods.listed(P)[0] if m.kind == "cae" and m.config == CONFIG)
-    ctx, _ = descriptors.load_context(P, [cae], repo / "data/features", repo / "data/baselines", repo / "data/models",
+    cae = next(m for m in registry.listed(P)[0] if m.kind == "cae" and m.config == CONFIG)
+    ctx, _ = registry.load_context(P, [cae], repo / "data/features", repo / "data/baselines", repo / "data/models",
                                    features.store_names(s))
     for role, trav in (("database", pair.database), ("queries", pair.query)):
-        want = descriptors.descriptors(cae, ctx, trav).values
+        want = registry.descriptors(cae, ctx, trav).values
         got = np.load(tmp_path / f"{role}.npy")
         assert got.shape == want.shape and np.abs(got - want).max() < 1e-5, role
     names = (tmp_path / "queries.txt").read_text().splitlines()  # the image list describe wrote beside queries.npy

@@ -10,9 +10,9 @@ import pytest
 import scipy.io
 import yaml
 
-from caevpr.stages import configuration
+from caevpr.config import command as configuration
 from caevpr.datasets import registry
-from caevpr.stages import params
+from caevpr.config import params
 from caevpr.datasets import split
 from caevpr.datasets.traversal import DatasetError
 from caevpr.store.extract import BackboneInputs
@@ -61,7 +61,8 @@ def test_authors_layout_gives_the_split_its_regions(tmp_path):
     types = [2, 2, 2, 2, 3, 3, 1, 1, 1, 1]
     _authors_run(tmp_path, "db", types, seed=1)
     _authors_run(tmp_path, "q", types, seed=2)
-    ds = registry.open_dataset(_data("robotcar_authors", tmp_path, [{"name": "db", "condition": "night"}, {"name": "q", "condition": "snow"}]))
+    ds = registry.open_dataset(_data("robotcar_authors", tmp_path, [{"name": "db", "condition": "night"},
+                                                                     {"name": "q", "condition": "snow"}]))
     s = split.split_dataset(ds, _split_params())
     assert s.how == "given by the dataset"
     assert list(s.regions["q"]) == ["train"] * 4 + ["val"] * 2 + ["test"] * 4
@@ -167,7 +168,8 @@ def test_nordland_bad_folders_are_named(tmp_path):
 
 def test_real_nordland_reads_as_distributed():
     root = shared("nordland_trimmed")
-    ds = registry.open_dataset(_data("nordland", root, [{"name": "summer", "condition": "summer"}, {"name": "winter", "condition": "winter"}]),
+    ds = registry.open_dataset(_data("nordland", root, [{"name": "summer", "condition": "summer"},
+                                                         {"name": "winter", "condition": "winter"}]),
                                check_images=False)
     summer, winter = ds.traversals
     assert len(summer) == len(winter) == 3576
@@ -294,7 +296,8 @@ def test_gardens_point_frame_window_is_vpr_benchs_ground_truth():
     """The real folder, evaluation-only beside real Nordland (configs/real.yaml): three traversals of 200 places,
     and the 2-frame window gives exactly VPR-Bench's file."""
     root = shared("gardens_point_walking")
-    data = _data("nordland", shared("nordland_trimmed"), [{"name": "summer", "condition": "summer"}, {"name": "winter", "condition": "winter"}],
+    data = _data("nordland", shared("nordland_trimmed"), [{"name": "summer", "condition": "summer"},
+                                                          {"name": "winter", "condition": "winter"}],
                  test_datasets=[params.TestDatasetParams(kind="gardens_point", root=str(root), environment="campus",
                                                          traversals=[params.TraversalParams(**t) for t in GARDENS])])
     ds = registry.open_dataset(data, check_images=False)

@@ -3,7 +3,7 @@ import numpy as np
 import pytest
 
 from caevpr.datasets import registry
-from caevpr.stages import params
+from caevpr.config import params
 from caevpr.datasets import robotcar
 from caevpr.datasets.traversal import DatasetError
 from caevpr.datasets.images import UnreadableImageError, read_image

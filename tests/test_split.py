@@ -3,7 +3,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from caevpr.stages import params
+from caevpr.config import params
 from caevpr.datasets import split
 from caevpr.datasets.traversal import EvalPair, Traversal
 from caevpr.datasets.registry import Dataset
@@ -174,8 +174,9 @@ def test_same_place_shows_one_place_per_dataset_whatever_its_ground_truth():
     """The features stage's figure: a placed dataset at one position, a frame-indexed one at the pair's query
     and its correct match, a matrix one likewise, a training-only run nearest to the placed query."""
     east = np.arange(0.0, 100.0, 1.0)
-    run = lambda name, dy: Traversal(name, name, tuple(f"{name}/{i}" for i in range(100)),
-                                     positions=np.column_stack([east, np.full(100, dy)]))
+    def run(name, dy):
+        return Traversal(name, name, tuple(f"{name}/{i}" for i in range(100)), positions=np.column_stack([east, np.full(100, dy)]))
+
     a, b, c = run("a", 0.0), run("b", 1.0), run("c", 2.0)
     summer = Traversal("summer", "summer", tuple(f"s/{i}" for i in range(20)), frames=np.arange(20))
     winter = Traversal("winter", "winter", tuple(f"w/{i}" for i in range(20)), frames=np.arange(20))

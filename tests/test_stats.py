@@ -87,7 +87,8 @@ def _pair_results(n: int = 80, seed: int = 5):
     per_query = pd.concat([pd.DataFrame({"method": m, "query": np.arange(n), "rank": np.where(c, 1, 0),
                                          "top1_correct": c.astype(int), "top1_similarity": sim})
                            for m, (c, sim) in decisions.items()])
-    summary = {"label": "dbA vs. qB", "queries": n, "bootstrap": {"block": 4, "window": 3, "estimated": 2.5, "resamples": 1000, "seed": 0}, "methods": {
+    bootstrap = {"block": 4, "window": 3, "estimated": 2.5, "resamples": 1000, "seed": 0}
+    summary = {"label": "dbA vs. qB", "queries": n, "bootstrap": bootstrap, "methods": {
         "cae b 4-4-4_c1_s43": _saved("cae", "b", "OursE 4-4-4 c1 (4-d)", group="cae b 4-4-4_c1", AP=0.9, dim=4, seed=43),
         "raw b": _saved("raw", "b", "b raw", AP=0.3, dim=100),
         "pca_whiten b 4": _saved("pca_whiten", "b", "b PCA-whitened (4-d)", AP=0.5, dim=4),
@@ -237,9 +238,11 @@ def test_the_headline_gives_the_cae_raw_map_and_pca_rival_with_ap_and_the_papers
         return {**m, "R@1": r1, "R@1 low": r1 - 0.02, "R@1 high": r1 + 0.02, "AP": ap, "AP low": ap - 0.03, "AP high": ap + 0.03}
 
     methods = {
-        "cae alexnet_caffenet 128-128-128_c1_s43": saved("cae", "OursA 128-128-128 c1 (4096-d)", "cae alexnet_caffenet 128-128-128_c1", 4096, 0.55, 0.60),
+        "cae alexnet_caffenet 128-128-128_c1_s43": saved("cae", "OursA 128-128-128 c1 (4096-d)", "cae alexnet_caffenet 128-128-128_c1",
+                                                         4096, 0.55, 0.60),
         "raw alexnet_caffenet": saved("raw", "alexnet_caffenet raw (272384-d)", "raw alexnet_caffenet", 272384, 0.40, 0.45),
-        "pca_whiten alexnet_caffenet 4096": saved("pca_whiten", "alexnet_caffenet PCA-whitened (4096-d)", "pca_whiten alexnet_caffenet 4096", 4096, 0.50, 0.70),
+        "pca_whiten alexnet_caffenet 4096": saved("pca_whiten", "alexnet_caffenet PCA-whitened (4096-d)",
+                                                  "pca_whiten alexnet_caffenet 4096", 4096, 0.50, 0.70),
     }
     r = pair_results.PairResults("summer__winter", {"label": "dbSummer vs. qWinter", "methods": methods},
                            pd.DataFrame(), pd.DataFrame(), pd.DataFrame())
@@ -345,7 +348,8 @@ def test_c1_against_c2_is_a_paired_test_on_the_ablation_pair():
     scores = tables.over_seeds(results)
     v = claims.check(scores, t).set_index("claim")
     assert v.loc["The c1 encoder beats c2 (Table 2)", "verdict"] == "holds"
-    assert "abl seed 43: OursE 8-8-64 c1 (4096-d) against OursE 8-8-12 c2 (8448-d): R@1 +0.4" in v.loc["The c1 encoder beats c2 (Table 2)", "evidence"]
+    evidence = v.loc["The c1 encoder beats c2 (Table 2)", "evidence"]
+    assert "abl seed 43: OursE 8-8-64 c1 (4096-d) against OursE 8-8-12 c2 (8448-d): R@1 +0.4" in evidence
 
 
 def test_the_claims_judge_the_paper_encoder_not_a_larger_c2_ablation():
@@ -354,7 +358,7 @@ def test_the_claims_judge_the_paper_encoder_not_a_larger_c2_ablation():
     import pandas as pd
 
     from caevpr.report import claims
-    from caevpr.stages import methods
+    from caevpr.methods import registry
 
     scores = _scores([
         ("a", "raw b", "b raw", 100, 0.40, 0.35, 0.30, 0.05, 0.10),
@@ -365,12 +369,12 @@ def test_the_claims_judge_the_paper_encoder_not_a_larger_c2_ablation():
     v = claims.check(scores, pd.DataFrame(columns=["A", "B"])).set_index("claim")["verdict"]
     assert v["True and false matches are further apart in L2 distance than with the raw map (Figure 6)"] == "holds"
     assert v["The c1 encoder beats c2 (Table 2)"] == "cannot be tested here"  # no paired c1-c2 comparison given
-    caes = [methods.Method("cae", "b", 4096, "b_8-8-64_c1_s43"), methods.Method("cae", "b", 8448, "b_8-8-12_c2_s43")]
+    caes = [registry.Method("cae", "b", 4096, "b_8-8-64_c1_s43"), registry.Method("cae", "b", 8448, "b_8-8-12_c2_s43")]
     assert claims.headline(caes).shape == "8-8-64_c1" and claims.headline(caes[1:]).shape == "8-8-12_c2"
     assert claims.headline([]) is None
     # Figure 5's sweep adds larger c1 CAEs (16384-d): the headline stays the paper's 4096-d OursA, and without one
     # it is the largest c1
-    sweep = [*caes, methods.Method("cae", "b", 16384, "b_8-8-256_c1_s43"), methods.Method("cae", "b", 256, "b_8-8-4_c1_s43")]
+    sweep = [*caes, registry.Method("cae", "b", 16384, "b_8-8-256_c1_s43"), registry.Method("cae", "b", 256, "b_8-8-4_c1_s43")]
     assert claims.headline(sweep).shape == "8-8-64_c1" and claims.headline(sweep[2:]).shape == "8-8-256_c1"
 
 
@@ -393,8 +397,9 @@ def test_a_mean_over_seeds_has_the_seeds_range_and_the_interval_of_the_mean():
         for q in range(n):
             rows.append({"method": name, "query": f"q{q}", "rank": 1, "database": "d", "similarity": sim[seed][q], "correct": r[q] == 1})
         fc.append(pd.DataFrame({"method": name, "query": np.arange(n), "rank": r}))
-        methods[name] = {**_saved("cae", "b", "OursE 4-4-4 c1 (4-d)", group="cae b 4-4-4_c1", seed=seed), "dim": 4, "R@1": float((r == 1).mean()),
-                         "R@5": float((r > 0).mean()), "R@10": float((r > 0).mean()), "AP": float(stats.average_precision(r == 1, sim[seed])[0]),
+        methods[name] = {**_saved("cae", "b", "OursE 4-4-4 c1 (4-d)", group="cae b 4-4-4_c1", seed=seed), "dim": 4,
+                         "R@1": float((r == 1).mean()), "R@5": float((r > 0).mean()), "R@10": float((r > 0).mean()),
+                         "AP": float(stats.average_precision(r == 1, sim[seed])[0]),
                          "R@1 low": 0.0, "R@1 high": 1.0, "AP low": 0.0, "AP high": 1.0}
     res = pair_results.PairResults("a__b", {"label": "dbA vs. qB", "queries": n, "methods": methods}, pd.DataFrame(),
                              pd.DataFrame(), pd.DataFrame(rows), pd.concat(fc))

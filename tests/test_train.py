@@ -12,14 +12,15 @@ import torch
 
 from caevpr.store import features as F
 from caevpr.datasets import split as S
+from caevpr.methods import cae_whiten
 from caevpr.stages import train
-from caevpr.stages import params
+from caevpr.config import params
 from caevpr.store import mapsets
 from caevpr.store import checkpoints
 from caevpr.models import cae
 from caevpr.datasets.traversal import EvalPair, Traversal
 from caevpr.run.atomic import DiskFull, size
-from caevpr.stages.params import TrainParams
+from caevpr.config.params import TrainParams
 from conftest import ROOT
 
 SHAPE = (8, 16, 12)  # the smallest grid family the CAE takes: fast to train
@@ -338,27 +339,26 @@ def test_pairs_sharing_a_database_describe_it_once_with_the_same_recall(tmp_path
 
 
 def test_a_c1_caes_whitening_is_made_once_from_its_weights_and_maps_as_the_evaluation_would_fit_it(tmp_path, monkeypatch):
-    """baselines.code_whitening (the train stage): the PCA of the CAE's codes of the training maps, saved in its folder;
+    """cae_whiten.code_whitening (the train stage): the PCA of the CAE's codes of the training maps, saved in its folder;
     the same as fitting it in the evaluate stage, taken up again only for the same weights and maps."""
     from caevpr.models import pca
-    from caevpr.stages import baselines
     from caevpr.store import checkpoints
 
     _run(tmp_path, "run", _params(epochs=1))
     split, stores = S.load(tmp_path / "split"), {n: F.open_store(tmp_path / "features" / n) for n in ("day", "night")}
     maps = mapsets.region_set(split, stores, "train")
     model = checkpoints.load_model(tmp_path / "run" / checkpoints.LAST, maps.shape)
-    saved = baselines.code_whitening(model, maps, tmp_path / "run")
+    saved = cae_whiten.code_whitening(model, maps, tmp_path / "run")
     direct = pca.fit_pca(maps, model.dim, transform=lambda m: model.describe(torch.from_numpy(m).float()).numpy())
     assert np.array_equal(np.asarray(saved.components), direct.components) and np.array_equal(saved.mean, direct.mean)
     assert (tmp_path / "run" / checkpoints.WHITENING).is_file()
-    monkeypatch.setattr(baselines, "fit_pca", lambda *a, **k: pytest.fail("refitted a whitening made from the same weights and maps"))
-    again = baselines.code_whitening(model, maps, tmp_path / "run")
+    monkeypatch.setattr(cae_whiten, "fit_pca", lambda *a, **k: pytest.fail("refitted a whitening made from the same weights and maps"))
+    again = cae_whiten.code_whitening(model, maps, tmp_path / "run")
     assert np.array_equal(np.asarray(again.components), direct.components)
     monkeypatch.undo()
     _run(tmp_path, "run", _params(epochs=2))  # the weights change: the record no longer matches, so it is refitted
     fitted = []
     real_fit = pca.fit_pca
-    monkeypatch.setattr(baselines, "fit_pca", lambda *a, **k: fitted.append(1) or real_fit(*a, **k))
-    baselines.code_whitening(checkpoints.load_model(tmp_path / "run" / checkpoints.LAST, maps.shape), maps, tmp_path / "run")
+    monkeypatch.setattr(cae_whiten, "fit_pca", lambda *a, **k: fitted.append(1) or real_fit(*a, **k))
+    cae_whiten.code_whitening(checkpoints.load_model(tmp_path / "run" / checkpoints.LAST, maps.shape), maps, tmp_path / "run")
     assert fitted == [1]

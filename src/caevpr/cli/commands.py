@@ -146,7 +146,7 @@ def cmd_export(args) -> None:
 
 # subcommands whose module parses its own arguments: `caevpr NAME ARGS...` is that module's main(ARGS)
 DELEGATED = {
-    "config": ("caevpr.stages.configuration", "check a configuration's datasets and weights and make it params.yaml, "
+    "config": ("caevpr.config.command", "check a configuration's datasets and weights and make it params.yaml, "
                                               "or --restore the committed default run"),
     "publish": ("caevpr.release.publish", "publish a finished run into docs/results/<name>/"),
     "longrun": ("caevpr.run.longrun", "a run longer than a session in resumable pieces: start or save runs/<name>"),
@@ -154,6 +154,8 @@ DELEGATED = {
 
 
 def parser() -> argparse.ArgumentParser:
+    from ..methods import registry  # the methods `describe --method` offers
+
     ap = argparse.ArgumentParser(prog="caevpr", description=__doc__.splitlines()[0])
     sub = ap.add_subparsers(dest="command", required=True)
     for name, (_, what) in DELEGATED.items():
@@ -162,7 +164,7 @@ def parser() -> argparse.ArgumentParser:
     d.add_argument("images", nargs="+", help="image files, folders, glob patterns or .txt lists of images")
     d.add_argument("--model", required=True, help="a trained model folder, e.g. data/models/<config>")
     d.add_argument("--out", required=True, help="descriptor file: .npy (+ .txt list), .h5 (hloc) or .faiss (+ .txt)")
-    d.add_argument("--method", default="cae", help="cae (default), raw, gem, max, avg, pca-<dim>, pca_whiten-<dim>, pca_whiten_reg-<dim>")
+    d.add_argument("--method", default="cae", help=f"one of {registry.option_help()} (default: cae)")
     d.add_argument("--baselines", default="data/baselines", help="where the baselines stage saved its PCAs")
     d.add_argument("--weights", help="the backbone's weights file, where the model's are not at hand")
     d.add_argument("--format", help="image format (rgb, or a Bayer pattern such as bayer_gbrg); default: the model's training images'")

@@ -99,7 +99,8 @@ def read_authors_run(root: str | Path, name: str, condition: str, folder: str | 
     run = Path(root) / (folder or name)
     csv = run / AUTHORS_CSV
     if not csv.is_file():
-        raise DatasetError(f"{csv}: not found (the authors' layout has <run>/{AUTHORS_CSV}; for the SDK layout set data.kind: robotcar_sdk)")
+        raise DatasetError(f"{csv}: not found (the authors' layout has <run>/{AUTHORS_CSV}; "
+                           "for the SDK layout set data.kind: robotcar_sdk)")
     table = pd.read_csv(csv, skipinitialspace=True)
     table.columns = [c.strip() for c in table.columns]
     missing = [c for c in ("timestamps", "x", "y", "dataset_type") if c not in table.columns]

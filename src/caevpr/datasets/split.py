@@ -246,7 +246,8 @@ def make_pairs(traversals: dict[str, Traversal], regions: dict[str, np.ndarray],
             dark = f", frames darker than {dark_below:g} left out" if lit else ""
             meta = {"label": pair_label(db, q) + (" (same region)" if same_region else "") + (" (lit frames)" if lit else ""),
                     "environment": environment.get(q.name, ""),
-                    "database images": (f"the {region} region only (the paper's Nordland protocol)" if same_region else "whole traversal") + dark}
+                    "database images": (f"the {region} region only (the paper's Nordland protocol)" if same_region
+                                        else "whole traversal") + dark}
             if gt is not None:
                 out.append(EvalPair.from_matrix(name, db, queries, gt.restricted(db, queries), region=region, meta=meta))
             elif db.positions is not None and q.positions is not None:

@@ -1,5 +1,6 @@
 """The N x N Gram matrix of N flattened maps, streamed a block of columns at a time, so that memory is bounded
-by N and not by the maps' dimension: the exact PCA and the random projection's exact sampling (`RandomProjection.project_together`) both need it."""
+by N and not by the maps' dimension: the exact PCA and the random projection's exact sampling
+(`RandomProjection.project_together`) both need it."""
 from __future__ import annotations
 
 from typing import Callable

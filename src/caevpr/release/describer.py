@@ -20,13 +20,11 @@ import torch
 from torch.utils.data import DataLoader
 
 from ..datasets.images import IMAGE_SUFFIXES, natural_key
-from ..models.pca import PCA_KINDS, PCAModel
-from ..models.pooling import POOLINGS
 from ..run.atomic import atomic_write
 from ..run.progress import progress
 from ..store import extract
 from .compact import model_backbone, model_cae
-from .modelcard import ModelCard, ModelError, read
+from .modelcard import ModelCard, read
 
 
 def gather(inputs: list[str]) -> list[Path]:
@@ -82,30 +80,18 @@ class Describer:
         if self.precision != want:
             print(f"note: the model's maps were made in {want}; this device gives {self.precision}, so descriptors differ slightly")
         elif c.compiled and not extract.compiles(True, self.precision, self.device):
-            print("note: the model's maps were made by the compiled backbone (fp32, CPU); here it runs eagerly, so descriptors differ slightly")
+            print("note: the model's maps were made by the compiled backbone (fp32, CPU); here it runs eagerly, "
+                  "so descriptors differ slightly")
         self.method = method
         self._fn = self._method_fn(method, Path(model_dir), Path(baselines_dir))
 
     def _method_fn(self, method: str, model_dir: Path, baselines_dir: Path):
-        """The evaluation's own descriptor function (`descriptors.map_fn`) for `method` on this model's backbone."""
-        from ..stages.descriptors import Context, map_fn
-        from ..stages.methods import Method
+        """The evaluation's own descriptor function (`registry.map_fn`) for `method` on this model's backbone."""
+        from ..methods import registry
 
-        c, ctx = self.card, Context(stores={})
-        kind, _, dim = method.rpartition("-")
-        if method == "cae":
-            ctx.caes[c.config] = model_cae(c, model_dir).to(self.device)
-            return map_fn(Method("cae", c.backbone, c.dim, config=c.config), ctx)
-        if method == "raw" or method in POOLINGS:
-            return map_fn(Method(method, c.backbone, 0), ctx)
-        if kind in PCA_KINDS and dim.isdigit():
-            path = baselines_dir / c.backbone / f"pca-{dim}.npz"
-            if not path.is_file():
-                raise ModelError(f"{path}: no fitted PCA for --method {method}; the baselines stage fits those of "
-                                 f"evaluate.pca_dims (dvc repro baselines)")
-            ctx.pcas[(c.backbone, int(dim))] = PCAModel.load(path)
-            return map_fn(Method(kind, c.backbone, int(dim), config=dim), ctx)
-        raise ValueError(f"--method {method!r}: choose cae, raw, gem, max, avg, pca-<dim> pca_whiten-<dim> or pca_whiten_reg-<dim>")
+        m, ctx = registry.option(method, self.card), registry.Context(stores={})
+        m.family.prepare(m, ctx, lambda: model_cae(self.card, model_dir).to(self.device), baselines_dir)
+        return registry.map_fn(m, ctx)
 
     def identity(self, images: list[Path]) -> dict:
         """What decides the descriptors: a partial run is resumed only for the same model, method and images."""

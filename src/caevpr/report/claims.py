@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import pandas as pd
 
-from ..stages.methods import Method, is_trained
+from ..methods.registry import Method, is_trained
 
 ALPHA = 0.05
 NEARLY = 0.02  # "nearly as good": the 95% interval of AP(1024-d) - AP(4096-d) lies above -NEARLY

@@ -18,7 +18,7 @@ import numpy as np
 import pandas as pd
 
 from ..retrieval.stats import Interval, average_precision, interval, resample_indices, seed_draws, two_sided_p
-from ..stages.methods import is_trained
+from ..methods.registry import is_trained
 
 
 class DifferenceError(ValueError):

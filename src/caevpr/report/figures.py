@@ -10,26 +10,7 @@ import numpy as np
 import pandas as pd
 
 REGION_COLOURS = {"train": "tab:red", "val": "tab:blue", "test": "tab:green", "buffer": "0.75"}
-# one colour per method family in every figure (the CAE's c2 variants their own); members of a family (PCA at
-# several dimensions, CAEs of several sizes) get shades of it, and backbones their own line style
-FAMILY_COLOURS = {"raw": "black", "gem": "tab:brown", "max": "tab:gray", "avg": "tab:olive", "pca": "tab:blue",
-                  "pca_whiten": "tab:orange", "pca_whiten_reg": "tab:green", "rp": "tab:purple", "netvlad": "tab:cyan", "cae": "tab:red", "cae_whiten": "darkred",
-                  "cae c2": "tab:pink"}
 LINE_STYLES = ("-", "--", ":", "-.")
-
-
-def family(kind: str, shape: str = "") -> str:
-    """The colour family of a method: its kind, and for a CAE whether it is a c2 variant."""
-    return "cae c2" if kind == "cae" and "_c2" in shape else kind
-
-
-def family_colour(kind: str, shape: str = "", shade: int = 0, shades: int = 1):
-    """The family's colour; `shade` of `shades` members: from the full colour towards white (at most 55%)."""
-    import matplotlib.colors as mcolors
-
-    base = np.array(mcolors.to_rgb(FAMILY_COLOURS.get(family(kind, shape), "0.5")))
-    t = 0.55 * shade / max(shades - 1, 1) if shades > 1 else 0.0
-    return tuple(base + (1 - base) * t)
 
 
 def legend_below(fig: plt.Figure, handles, labels, ncol: int = 3, fontsize: int = 7):

@@ -20,6 +20,12 @@ from ..run.atomic import atomic_write
 from ..run.provenance import commit
 from .output import figure_title
 
+def train_summaries(methods, metrics_dir: str | Path = "reports/metrics") -> dict[str, dict]:
+    """CAE configuration -> its train stage's summary (`<metrics_dir>/train_<config>.json`), for every CAE of `methods`."""
+    return {m.config: json.loads((Path(metrics_dir) / f"train_{m.config}.json").read_text())
+            for m in methods if m.kind == "cae"}
+
+
 STYLE = """body{font-family:system-ui,sans-serif;max-width:1200px;margin:2em auto;padding:0 1em;color:#222}
 table{border-collapse:collapse;font-size:13px;margin:.5em 0 1.5em}th,td{border:1px solid #ccc;padding:3px 7px}
 th{background:#f0f0f0}td.num{text-align:right;font-variant-numeric:tabular-nums}caption{text-align:left;padding:4px 0;color:#444}
@@ -133,7 +139,8 @@ def _table_section(root: Path, title: str, stem: str, df: pd.DataFrame) -> str:
 def write(path: str | Path, info: RunInfo, tables: dict[str, tuple[str, pd.DataFrame]],
           reports_dir: str | Path = "reports", after_figures: dict[str, tuple[str, pd.DataFrame]] | None = None,
           summary: list[str] | None = None) -> None:
-    """Write the landing page: the run's `summary` lines (report.summary, as the report stage printed them), what ran, `tables` (title -> (file stem under reports/tables, table), e.g.
+    """Write the landing page: the run's `summary` lines (report.summary, as the report stage printed them), what
+    ran, `tables` (title -> (file stem under reports/tables, table), e.g.
     Table 3 and paper-vs-run; captions are read from the stem's .md), figure thumbnails linking to the full
     figures, `after_figures` tables, then links to every stage notebook, table file and metrics file."""
     root = Path(reports_dir)

@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from ..stages.methods import slug
+from ..methods.registry import slug
 
 
 @dataclass

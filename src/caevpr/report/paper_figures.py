@@ -8,11 +8,14 @@ import pandas as pd
 
 from ..datasets.images import read_image
 from ..datasets.traversal import EvalPair
-from .figures import LINE_STYLES, family, family_colour, legend_below
+from ..methods import registry
+from .claims import headline
+from .colours import family, family_colour
+from .figures import LINE_STYLES, legend_below
 from .pair_results import PairResults
 from .tables import over_seeds
 
-SWEPT = ("cae", "pca", "pca_whiten", "pca_whiten_reg", "rp")  # families drawn as a line over their own dimensions in Figure 5
+SWEPT = registry.kinds("swept")  # kinds drawn as a line over their own dimensions in Figure 5
 
 
 def _styles(s: pd.DataFrame) -> dict[str, str]:
@@ -24,12 +27,13 @@ def figure5(results: dict[str, PairResults], title: str) -> plt.Figure:
     """AP against descriptor dimension, as the paper's Figure 5: one line per family and backbone over its
     own dimensions (each CAE variant's sweep, PCA, PCA-whitening, random projection), with 95% intervals over
     queries as error bars (when saved) and, for several seeds, the CAE's range over seeds shaded; the methods
-    of one size (the raw map, the poolings, NetVLAD) as horizontal reference lines. Colours: figures.FAMILY_COLOURS."""
+    of one size (the raw map, the poolings, NetVLAD) as horizontal reference lines. Colours: registry.colour."""
     s = over_seeds(results)
     style = _styles(s)
     fig, axes = plt.subplots(1, len(results), figsize=(4.2 * len(results), 3.6), squeeze=False, sharey=True)
     for ax, (name, r) in zip(axes[0], results.items()):
-        here = s[(s["pair"] == name) & (s["kind"] != "cae_whiten")].copy()  # (beyond the paper: Table 3 has them)
+        one_size = s["kind"].map(lambda k: k not in SWEPT and not registry.is_trained(k))  # a CAE's whitened codes:
+        here = s[(s["pair"] == name) & (s["kind"].isin(SWEPT) | one_size)].copy()  # beyond the paper, Table 3 has them
         here["variant"] = np.where(here["kind"] == "cae", here["shape"].str.split("_", n=1).str[-1], "")
         for (kind, b, v), g in here[here["kind"].isin(SWEPT)].groupby(["kind", "backbone", "variant"], sort=False):
             g = g.sort_values("dim")
@@ -155,3 +159,23 @@ def figure1(r: PairResults, method: str, pair: EvalPair, n: int, title: str) -> 
     fig.suptitle(title, fontsize=10)
     fig.tight_layout()
     return fig
+
+
+def figure6_methods(available: list[registry.Method], backbones: list[str]) -> list[str]:
+    """Figure 6's methods: per backbone its raw map and its headline CAE (claims.headline)."""
+    shown = []
+    for b in backbones:
+        shown += [m.name for m in available if m.backbone == b and m.kind == "raw"]
+        caes = [m for m in available if m.backbone == b and m.kind == "cae"]
+        shown += [headline(caes).name] if caes else []
+    return shown
+
+
+def figure7_methods(available: list[registry.Method]) -> list[str]:
+    """Figure 7's methods: those of the kinds their families draw there (`Family.in_pr_figure`)."""
+    return [m.name for m in available if m.kind in registry.kinds("in_pr_figure")]
+
+
+def figure1_method(available: list[registry.Method]) -> registry.Method:
+    """Whose retrievals Figure 1 shows: the headline CAE, else the first method."""
+    return headline([m for m in available if m.kind == "cae"]) or available[0]

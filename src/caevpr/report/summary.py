@@ -11,6 +11,7 @@ from dataclasses import dataclass
 
 import pandas as pd
 
+from ..methods import registry
 from .claims import largest_caes
 
 NAN = float("nan")
@@ -129,7 +130,7 @@ def of_run(scores: pd.DataFrame, comparisons: pd.DataFrame, verdicts: pd.DataFra
         raw = here[(here["kind"] == "raw") & (here["backbone"] == cae["backbone"])]
         rivals = comparisons[(comparisons["Dataset"] == cae["Dataset"]) & (comparisons["A"] == cae["label"])] \
             if len(comparisons) else comparisons
-        pca = here[here["label"].isin(rivals["B"]) & here["kind"].isin(["pca", "pca_whiten", "pca_whiten_reg"])] if len(rivals) else here.iloc[:0]
+        pca = here[here["label"].isin(rivals["B"]) & here["kind"].isin(registry.kinds("rivals"))] if len(rivals) else here.iloc[:0]
         paper = (paper_datasets or {}).get(cae["pair"])
         pairs.append(PairLine(str(cae["Dataset"]), _score(cae, paper, table),
                               _score(raw.iloc[0], paper, table) if len(raw) else None,

@@ -13,6 +13,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from ..methods import registry
 from ..run.atomic import atomic_write
 from .claims import headline_order
 from .pair_results import PairResults, scores, top1, validation_sources
@@ -192,7 +193,7 @@ def paper_vs_run(results: dict[str, PairResults], pair_datasets: dict[str, str],
     return pd.DataFrame(rows)
 
 
-RIVAL_FAMILY = ("pca", "pca_whiten", "pca_whiten_reg")  # the PCA family a CAE is compared with
+RIVAL_FAMILY = registry.kinds("rivals")  # the PCA family a CAE is compared with
 
 
 @dataclass(frozen=True)

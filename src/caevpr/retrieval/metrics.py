@@ -13,7 +13,9 @@ def correct_matrix(nn: Neighbours, positives: Sequence[np.ndarray]) -> np.ndarra
     """(M, k) booleans: is the j-th retrieved database image of query i a correct match?"""
     if len(positives) != len(nn.index):
         raise ValueError(f"{len(positives)} positive lists for {len(nn.index)} queries")
-    return np.stack([np.isin(row, pos) for row, pos in zip(nn.index, positives)]) if len(positives) else np.zeros((0, nn.index.shape[1]), bool)
+    if not len(positives):
+        return np.zeros((0, nn.index.shape[1]), bool)
+    return np.stack([np.isin(row, pos) for row, pos in zip(nn.index, positives)])
 
 
 def recall_at_n(nn: Neighbours, positives: Sequence[np.ndarray], ns: Sequence[int] = (1, 5, 10, 20),

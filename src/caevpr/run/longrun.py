@@ -9,7 +9,8 @@ worktree `.runs/<name>` (git-ignored), where `dvc repro` recomputes the features
 
 A published run's checkpoints leave the tree (issue 45); `start` takes them back from git's history for any
 CAE that pieces.csv names and the worktree lacks. Resuming is train.py's: a checkpoint is taken up only when
-its identity (code version, configuration, seed, precision, the stores' weights and images) is this run's. `runs/<name>/pieces.csv` says which epochs ran
+its identity (code version, configuration, seed, precision, the stores' weights and images) is this run's.
+`runs/<name>/pieces.csv` says which epochs ran
 on which machine and commit. The evaluation is carried the same way: each method's scores on each pair
 (`data/scores/<pair>/*.npz`, store/scores.py) are saved to `runs/<name>/scores/<pair>/`, and taken up by the
 evaluate stage of a later session when their identity is still the run's; each records its machine and commit.

@@ -1,2 +1,2 @@
-"""The pipeline's stages (features, train, baselines, evaluate; one notebook each) and what they share:
-params.yaml's model, the method registry, the descriptors a method computes, the configuration switch."""
+"""The pipeline's stages, one module each beside its notebook: features, train, baselines, evaluate (split and report
+are datasets.split and the report package). A stage module is imported by no module of the package."""

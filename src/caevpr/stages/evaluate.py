@@ -1,6 +1,6 @@
 """Scoring every descriptor method on one evaluation pair: Recall@N, PR/AP, distance distributions, top-k.
 
-Each `methods.Method` (raw map, pooling, PCA, a trained CAE, NetVLAD) is computed from a `descriptors.Context`,
+Each `methods.registry.Method` (raw map, pooling, PCA, a trained CAE, NetVLAD) is computed from a `Context`,
 which holds what computing them needs (feature stores, fitted PCAs, trained CAEs). Every method is scored on the
 same queries and database, and its results are written as data files that the report stage reads.
 """
@@ -17,15 +17,14 @@ import numpy as np
 import pandas as pd
 
 from ..datasets.traversal import EvalPair
-from ..models.projection import RandomProjection, gram_root
 from ..retrieval import metrics, search, stats
 from ..run import machine
 from ..run.atomic import atomic_dir, atomic_write
-from ..run.progress import note
+from ..run.progress import note, progress
 from ..run.provenance import git_state
 from ..store import scores
-from .descriptors import Context, descriptors
-from .methods import Method
+from ..methods import registry
+from ..methods.registry import Context, Method, descriptors, pair_descriptors
 
 
 @dataclass
@@ -62,25 +61,6 @@ class MethodResult:
         for k, iv in self.intervals.items():  # flat floats, so that dvc metrics show lists them too
             out[f"{k} low"], out[f"{k} high"] = iv.low, iv.high
         return out
-
-
-def pair_descriptors(method: Method, ctx: Context, pair: EvalPair) -> tuple[search.Descriptors, search.Descriptors]:
-    """(database, queries) descriptors of a pair. A random projection of fewer maps than its dimension is
-    sampled for both at once (`RandomProjection.project_together`), the same law as one drawn matrix, from the
-    pair's Gram matrix, made once for all its projections (`Context.gram_roots`)."""
-    if method.kind != "rp":
-        return descriptors(method, ctx, pair.database), descriptors(method, ctx, pair.query)
-    from ..store.mapsets import MapSet
-
-    stores = ctx.stores[method.backbone]
-    parts = [(stores[t.name], stores[t.name].rows(t.images)) for t in (pair.database, pair.query)]
-    if sum(len(r) for _, r in parts) > method.dim:  # then drawing the matrix costs less than the Gram matrix
-        return descriptors(method, ctx, pair.database), descriptors(method, ctx, pair.query)
-    key = (method.backbone, pair.database.name, pair.database.images, pair.query.name, pair.query.images)
-    if key not in ctx.gram_roots:  # one pair's at a time: every projection of the pair samples from it
-        ctx.gram_roots = {key: gram_root(MapSet.of(parts))}
-    z = RandomProjection(method.dim).sample(ctx.gram_roots[key])
-    return search.InMemory(z[:len(parts[0][1])]), search.InMemory(z[len(parts[0][1]):])
 
 
 def score_identity(method: Method, ctx: Context, pair: EvalPair, recall_at, keep: int, bins: int,
@@ -171,13 +151,13 @@ def _score(method: Method, ctx: Context, pair: EvalPair, recall_at, keep: int, b
     )
     n = min(recall_at)
     if validation_pair is not None:
-        shared = method.kind != "rp" and validation_pair.database.images == pair.database.images
+        shared = not method.family.together and validation_pair.database.images == pair.database.images
         result.validation = validate(method, ctx, validation_pair, recall_at, database=db if shared else None)
     result.computed = {**_where(),
                        "date": date.today().isoformat(), "seconds": round(time.perf_counter() - started, 1), "taken up": False}
+    v = result.validation
     note(f"evaluate {pair.name}: {method.label}: R@{n} {result.recall[n]:.3f}, AP {result.pr.ap:.3f} "
-         f"({time.perf_counter() - started:.0f} s)" + ("" if result.validation is None else
-                                                       f"; validation R@{n} {result.validation[f'R@{n}']:.3f}, AP {result.validation['AP']:.3f}"))
+         f"({time.perf_counter() - started:.0f} s)" + ("" if v is None else f"; validation R@{n} {v[f'R@{n}']:.3f}, AP {v['AP']:.3f}"))
     return result
 
 
@@ -220,6 +200,55 @@ def validate(method: Method, ctx: Context, pair: EvalPair, recall_at, database: 
             "AP": metrics.pr_curve(nn, pair.positives).ap}
 
 
+@dataclass
+class PairEvaluation:
+    """One evaluate stage's outcome: every method's results on the pair's test queries (and their validation scores)."""
+
+    pair: EvalPair
+    validation_pair: EvalPair | None  # None for an evaluation-only dataset
+    results: list[MethodResult]
+    unavailable: list[Method]
+    plan: stats.BlockPlan
+    weights: dict[str, str]
+
+    @property
+    def validation(self) -> dict | None:
+        return None if self.validation_pair is None else {r.method.name: r.validation for r in self.results}
+
+    def table(self) -> pd.DataFrame:
+        """One row per method: its summary and, where there are validation queries, its validation scores."""
+        table = pd.DataFrame([r.summary() for r in self.results], index=[r.method.name for r in self.results])
+        if self.validation is not None:
+            table = table.join(pd.DataFrame(self.validation).T.add_prefix("validation "))
+        return table
+
+    def write(self, out: str | Path, plots_dir: str | Path, metrics_dir: str | Path = "reports/metrics") -> None:
+        """`write_results` to `out`/<pair>, `plots_dir`/<pair> and `metrics_dir`/eval_<pair>.json."""
+        name = self.pair.name
+        write_results(self.pair, self.results, self.unavailable, Path(out) / name, Path(plots_dir) / name,
+                      Path(metrics_dir) / f"eval_{name}.json", weights=self.weights, plan=self.plan,
+                      validation=self.validation, validation_pair=self.validation_pair)
+
+
+def evaluate_pair(P, split, database: str, query: str, features_dir, baselines_dir, models_dir,
+                  scores_dir) -> PairEvaluation:
+    """The evaluate stage: every method the registry lists for `P`, scored on the test queries of the pair (database,
+    query) and on its validation queries, with block-bootstrap intervals on one plan; a method's scores saved in
+    `scores_dir`/<pair> for exactly its identity are taken up (`evaluate_method`)."""
+    pair = split.pair(database, query, "test")
+    available, unavailable = registry.listed(P)
+    ctx, available = registry.load_context(P, available, features_dir, baselines_dir, models_dir, list(split.used()),
+                                           split=split)
+    note(f"evaluate {pair.name}: {pair.n_queries} test queries, database {len(pair.database)}, {len(available)} methods")
+    val_pair = split.validation_pair(database, query)
+    ep = P.evaluate
+    results = [evaluate_method(m, ctx, pair, ep.recall_at, ep.keep_top, ep.histogram_bins, validation_pair=val_pair,
+                               saved=Path(scores_dir) / pair.name) for m in progress(available, desc=pair.name)]
+    plan = block_plan(results, pair)
+    add_intervals(results, plan, ep.recall_at)
+    return PairEvaluation(pair, val_pair, results, unavailable, plan, ctx.weights())
+
+
 PR_FILE, DISTANCES_FILE = "pr.csv", "distances.csv"  # under reports/plots/<pair>/
 PER_QUERY_FILE, VALIDATION_FILE = "per_query.csv", "validation.json"  # under reports/eval/<pair>/
 
@@ -229,7 +258,8 @@ def write_results(pair: EvalPair, results: list[MethodResult], unavailable: list
                   plan: stats.BlockPlan | None = None, validation: dict | None = None,
                   validation_pair: EvalPair | None = None) -> None:
     """Per pair: `folder`/metrics.json (every number, `weights`: each backbone's weights identity, the
-    bootstrap's block `plan`, and where each method's scores were computed), retrievals.csv (top-k per query), per_query.csv (per method and query: the rank
+    bootstrap's block `plan`, and where each method's scores were computed), retrievals.csv (top-k per query),
+    per_query.csv (per method and query: the rank
     of the first correct match, the top-1 decision and its similarity at full float32 precision: what paired
     tests and means over seeds resample) and, for a pair with a validation region, validation.json (`validate`
     on `validation_pair`); `plots_folder`/pr.csv (every method's precision-recall

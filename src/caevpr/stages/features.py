@@ -51,7 +51,7 @@ def main(argv: list[str] | None = None) -> int:
     """`python -m caevpr.stages.features --part i/n`: compute the i-th of n shares of every store the features stage
     makes, e.g. one per GPU (CUDA_VISIBLE_DEVICES=i); then `dvc repro` completes and publishes the stores."""
     from ..datasets import split
-    from . import params
+    from ..config import params
 
     ap = argparse.ArgumentParser(description=main.__doc__.splitlines()[0])
     ap.add_argument("--params", default="params.yaml")

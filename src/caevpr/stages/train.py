@@ -36,7 +36,7 @@ from ..run.progress import progress as progress_bar
 from ..store.checkpoints import BEST, LAST, RESUMING, STATE, save_checkpoint
 from ..store.features import FeatureStore
 from ..store.mapsets import JitterDraw, MapSet, jitter_draw, region_set
-from .params import TrainConfig
+from ..config.params import TrainConfig
 
 # part of a checkpoint's identity: bump it when a change to this module or cae.py alters the trained weights,
 # so that a checkpoint made by older code is never resumed as if current
@@ -423,7 +423,7 @@ def launch(processes: int, params_path: str, cfg: TrainConfig, split_dir, featur
 def main(argv: list[str] | None = None) -> int:
     """`python -m caevpr.stages.train ...` alone, or `torchrun --nproc_per_node N -m caevpr.stages.train ...`: train one
     configuration into <models>/<config>/ (the train stage then finds it complete and only reports it)."""
-    from . import params
+    from ..config import params
 
     ap = argparse.ArgumentParser(description=main.__doc__.splitlines()[0])
     ap.add_argument("--params", default="params.yaml")
@@ -446,7 +446,8 @@ def main(argv: list[str] | None = None) -> int:
         dist.init_process_group("nccl" if cuda else "gloo")
     cfg = TrainConfig(args.backbone, args.d1, args.d2, args.d3, args.variant, args.seed, args.recipe)
     data = inputs(P, cfg, args.split, args.features, args.models)
-    result = train(cfg, P.train.recipe_for(cfg.recipe), data.train_set, data.val_set, data.val_pairs, data.stores, Path(args.models) / cfg.name)
+    result = train(cfg, P.train.recipe_for(cfg.recipe), data.train_set, data.val_set, data.val_pairs, data.stores,
+                   Path(args.models) / cfg.name)
     if dist.is_initialized():
         dist.destroy_process_group()
     if result.summary:

@@ -116,7 +116,8 @@ def compiled(backbone: Backbone):
 def compute_maps(backbone: Backbone, rgb: torch.Tensor, device: torch.device, prec: str, compile: bool = False) -> np.ndarray:
     """One batch: uint8 (B, 3, H, W) -> float16 (B, C, h, w) maps on the CPU. With `compile` (where `compiles`
     says it applies) the compiled backbone runs one image at a time: one input shape, so one compilation, and
-    EfficientNet's large early maps of one image stay in cache (in trials, batches of 2 ran at half the speed and batches of 8 at a third)."""
+    EfficientNet's large early maps of one image stay in cache (in trials, batches of 2 ran at half the speed and
+    batches of 8 at a third)."""
     x = rgb.to(device, non_blocking=True).float()
     fast = prec == "bf16-autocast"
     if fast:

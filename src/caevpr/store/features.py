@@ -187,7 +187,8 @@ def open_stores(root: str | Path, backbone_params, features_params, names) -> di
     for n, st in stores.items():
         got = (st.index["backbone"], st.index["height"], st.index["width"])
         if got != (backbone_params.name, fp.height, fp.width):
-            raise StaleStoreError(f"{st.path}: holds {got}, params ask for {(backbone_params.name, fp.height, fp.width)}; rerun the features stage")
+            asked = (backbone_params.name, fp.height, fp.width)
+            raise StaleStoreError(f"{st.path}: holds {got}, params ask for {asked}; rerun the features stage")
     return stores
 
 

@@ -109,6 +109,11 @@ def jitter_draw(split, stores: dict[str, FeatureStore]) -> JitterDraw:
     ks = sorted({int(n.partition(JITTER)[2]) for n in stores if JITTER in n})
     if not ks:
         raise ValueError("a recipe with jitter needs colour-jittered copies: set features.jitter_copies to 1 or more")
-    return JitterDraw(tuple(MapSet.of([(stores[f"{name}{JITTER}{k}"], stores[f"{name}{JITTER}{k}"].rows(split.in_region(name, "train").images))
+
+    def copy(name: str, k: int):
+        store = stores[f"{name}{JITTER}{k}"]
+        return store, store.rows(split.in_region(name, "train").images)
+
+    return JitterDraw(tuple(MapSet.of([copy(name, k)
                                        for name in stores if JITTER not in name and (split.regions[name] == "train").any()])
                             for k in ks))

@@ -22,9 +22,9 @@ import numpy as np
 
 from ..run.atomic import atomic_write
 
-# part of every piece's identity: bump it when a change to the scoring (retrieval/, stages/evaluate.py,
-# stages/descriptors.py, models/pca.py, models/projection.py, models/pooling.py) or to the PCA fits
-# (stages/baselines.py) alters a method's scores
+# part of every piece's identity: bump it when a change to the scoring (retrieval/, stages/evaluate.py, methods/,
+# models/pca.py, models/projection.py, models/pooling.py) or to the PCA fits (stages/baselines.py) alters a
+# method's scores
 SCORE_VERSION = 1
 META = "meta"  # the member (JSON bytes) of a piece's .npz that holds its identity and where it was computed
 

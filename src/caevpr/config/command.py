@@ -44,7 +44,8 @@ def missing(P) -> list[str]:
         if problem:
             out.append(f"features.backbones: {problem}")
     if P.evaluate.netvlad and not Path(P.evaluate.netvlad).is_file():
-        out.append(f"evaluate.netvlad: NetVLAD checkpoint {P.evaluate.netvlad} not found (set it to null to report NetVLAD as not available)")
+        out.append(f"evaluate.netvlad: NetVLAD checkpoint {P.evaluate.netvlad} not found "
+                   "(set it to null to report NetVLAD as not available)")
     return out
 
 
@@ -109,7 +110,8 @@ def restore(repo: str | Path = ".") -> bool:
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="caevpr config", description="Check a configuration's datasets and weights, then make it params.yaml.")
+    ap = argparse.ArgumentParser(prog="caevpr config",
+                                 description="Check a configuration's datasets and weights, then make it params.yaml.")
     ap.add_argument("config", nargs="?", help="a params file, e.g. configs/paper.yaml")
     ap.add_argument("--restore", action="store_true",
                     help="put the committed default run back (params.yaml, dvc.lock, reports/ from git; data/ from DVC's cache)")

@@ -17,7 +17,8 @@ DEFAULT_PATH = Path("params.yaml")
 DemoCondition = Literal["sun_cloud", "night", "autumn", "snow"]
 DatasetKind = Literal["robotcar_sdk", "robotcar_authors", "nordland", "uacampus", "gardens_point", "utm_folders", "vpr_bench"]
 Region = Literal["train", "val", "test"]
-BackboneName = Literal["vgg16", "alexnet", "alexnet_matconvnet", "alexnet_caffenet", "efficientnet_lite0", "efficientnet_lite1", "efficientnet_lite2"]
+BackboneName = Literal["vgg16", "alexnet", "alexnet_matconvnet", "alexnet_caffenet", "efficientnet_lite0", "efficientnet_lite1",
+                       "efficientnet_lite2"]
 
 
 class ParamsError(ValueError):
@@ -67,7 +68,7 @@ class TestDatasetParams(_Section):
 
 
 class DataParams(_Section):
-    """Which datasets the split and later stages read (never written to); readers: src/caevpr/datasets.py."""
+    """Which datasets the split and later stages read (never written to); readers: src/caevpr/datasets/registry.py."""
 
     kind: DatasetKind = "robotcar_sdk"
     root: str = Field(min_length=1)
@@ -104,7 +105,7 @@ class DemoTraversal(_Section):
 
 
 class DemoParams(_Section):
-    """Size and randomness of the synthetic demo town (see src/caevpr/demo.py)."""
+    """Size and randomness of the synthetic demo town (see src/caevpr/datasets/town.py)."""
 
     seed: int = Field(ge=0)
     blocks: int = Field(ge=3, le=40, description="the town is blocks x blocks city blocks")
@@ -180,7 +181,7 @@ LIT_QUERY = "@lit"  # split.pairs[*].query suffix: frames darker than split.dark
 
 
 class SplitParams(_Section):
-    """Non-overlapping regions and the evaluation pairs (src/caevpr/split.py)."""
+    """Non-overlapping regions and the evaluation pairs (src/caevpr/datasets/split.py)."""
 
     reference: str | None = None
     sampling_m: float = Field(gt=0.0)
@@ -222,7 +223,7 @@ class BackboneParams(_Section):
 
 
 class FeaturesParams(_Section):
-    """The backbone maps cached for every image the split uses (src/caevpr/features.py)."""
+    """The backbone maps cached for every image the split uses (src/caevpr/stages/features.py, store/extract.py)."""
 
     height: int = Field(ge=32, le=4096, description="input height the images are resized to (paper: 480)")
     width: int = Field(ge=32, le=4096, description="input width (paper: 640)")
@@ -293,7 +294,7 @@ class RecipeRun(ExtraRun):
 
 
 class TrainParams(_Section):
-    """The CAE configurations trained (every combination of the lists, and `extra`) and how (src/caevpr/train.py)."""
+    """The CAE configurations trained (every combination of the lists, and `extra`) and how (src/caevpr/stages/train.py)."""
 
     backbones: list[BackboneName] = Field(min_length=1, description="each must be in features.backbones")
     d1: list[int] = Field(min_length=1)
@@ -378,7 +379,7 @@ class TrainParams(_Section):
 
 
 class EvaluateParams(_Section):
-    """Descriptor methods scored on every test pair, and how (src/caevpr/evaluate.py, baselines.py)."""
+    """Descriptor methods scored on every test pair, and how (src/caevpr/methods/registry.py, stages/evaluate.py, stages/baselines.py)."""
 
     recall_at: list[int] = Field(min_length=1, description="Recall@N for these N (the paper: 1, 5, 10)")
     keep_top: int = Field(ge=1, le=100, description="retrievals saved per query, for the examples figure")
@@ -410,7 +411,7 @@ class SideParams(_Section):
 
 
 class DifferenceParams(_Section):
-    """A cause of a difference from the paper, measured as B minus A on the same queries (src/caevpr/differences.py)."""
+    """A cause of a difference from the paper, measured as B minus A on the same queries (src/caevpr/report/differences.py)."""
 
     cause: str = Field(min_length=1, description="what differs, e.g. database size, thumbnails, recipe")
     a: SideParams
@@ -418,7 +419,7 @@ class DifferenceParams(_Section):
 
 
 class ReportParams(_Section):
-    """Which results the paper's tables and figures are drawn from (src/caevpr/report.py)."""
+    """Which results the paper's tables and figures are drawn from (src/caevpr/report/tables.py, report/paper_figures.py)."""
 
     ablation_pair: str = Field(min_length=1, description="pair (database__query) of Table 2; the paper: dbNight vs. qSnow")
     examples: int = Field(ge=1, le=20, description="queries shown in Figure 1")
@@ -452,7 +453,8 @@ class Params(_Section):
             for role, name in (("database", p.database_traversal), ("query", p.query_traversal)):
                 if name not in names:
                     raise ValueError(
-                        f"split.pairs[{i}].{role}={getattr(p, role)!r} is not in data.traversals or data.test_datasets[*].traversals {names}"
+                        f"split.pairs[{i}].{role}={getattr(p, role)!r} is not in data.traversals or "
+                        f"data.test_datasets[*].traversals {names}"
                         + (f" (a database may end in {REGION_DATABASE}: the query region's frames only)" if role == "database" else
                            f" (a query may end in {LIT_QUERY}: dark frames left out)")
                     )
