@@ -11,12 +11,16 @@ stages:
       - src/caevpr/run/progress.py
       - src/caevpr/run/provenance.py
       - src/caevpr/datasets/images.py
+      - src/caevpr/datasets/reader.py
       - src/caevpr/datasets/robotcar.py
       - src/caevpr/datasets/town.py
       - src/caevpr/datasets/traversal.py
+      - src/caevpr/retrieval/search.py
       - src/caevpr/models/alexnet_weights.py
       - src/caevpr/models/backbones.py
       - src/caevpr/models/cae.py
+      - src/caevpr/models/cae_name.py
+      - src/caevpr/models/pooling.py
       - src/caevpr/config/params.py
       - src/caevpr/report/figures.py
       - src/caevpr/report/output.py
@@ -44,6 +48,7 @@ stages:
       - src/caevpr/datasets/gardens_point.py
       - src/caevpr/datasets/images.py
       - src/caevpr/datasets/nordland.py
+      - src/caevpr/datasets/reader.py
       - src/caevpr/datasets/registry.py
       - src/caevpr/datasets/robotcar.py
       - src/caevpr/datasets/split.py
@@ -51,9 +56,12 @@ stages:
       - src/caevpr/datasets/uacampus.py
       - src/caevpr/datasets/utm_folders.py
       - src/caevpr/datasets/vpr_bench.py
+      - src/caevpr/retrieval/search.py
       - src/caevpr/models/alexnet_weights.py
       - src/caevpr/models/backbones.py
       - src/caevpr/models/cae.py
+      - src/caevpr/models/cae_name.py
+      - src/caevpr/models/pooling.py
       - src/caevpr/config/params.py
       - src/caevpr/report/figures.py
       - src/caevpr/report/output.py
@@ -87,19 +95,16 @@ stages:
       - src/caevpr/run/notebook.py
       - src/caevpr/run/progress.py
       - src/caevpr/run/provenance.py
-      - src/caevpr/datasets/gardens_point.py
       - src/caevpr/datasets/images.py
-      - src/caevpr/datasets/nordland.py
-      - src/caevpr/datasets/registry.py
-      - src/caevpr/datasets/robotcar.py
+      - src/caevpr/datasets/reader.py
       - src/caevpr/datasets/split.py
       - src/caevpr/datasets/traversal.py
-      - src/caevpr/datasets/uacampus.py
-      - src/caevpr/datasets/utm_folders.py
-      - src/caevpr/datasets/vpr_bench.py
+      - src/caevpr/retrieval/search.py
       - src/caevpr/models/alexnet_weights.py
       - src/caevpr/models/backbones.py
       - src/caevpr/models/cae.py
+      - src/caevpr/models/cae_name.py
+      - src/caevpr/models/pooling.py
       - src/caevpr/store/extract.py
       - src/caevpr/store/features.py
       - src/caevpr/config/params.py
@@ -139,21 +144,16 @@ stages:
       - src/caevpr/run/notebook.py
       - src/caevpr/run/progress.py
       - src/caevpr/run/provenance.py
-      - src/caevpr/datasets/gardens_point.py
       - src/caevpr/datasets/images.py
-      - src/caevpr/datasets/nordland.py
-      - src/caevpr/datasets/registry.py
-      - src/caevpr/datasets/robotcar.py
+      - src/caevpr/datasets/reader.py
       - src/caevpr/datasets/split.py
       - src/caevpr/datasets/traversal.py
-      - src/caevpr/datasets/uacampus.py
-      - src/caevpr/datasets/utm_folders.py
-      - src/caevpr/datasets/vpr_bench.py
       - src/caevpr/retrieval/metrics.py
       - src/caevpr/retrieval/search.py
       - src/caevpr/models/alexnet_weights.py
       - src/caevpr/models/backbones.py
       - src/caevpr/models/cae.py
+      - src/caevpr/models/cae_name.py
       - src/caevpr/models/gram.py
       - src/caevpr/models/pca.py
       - src/caevpr/models/pooling.py
@@ -244,16 +244,10 @@ stages:
       - src/caevpr/run/notebook.py
       - src/caevpr/run/progress.py
       - src/caevpr/run/provenance.py
-      - src/caevpr/datasets/gardens_point.py
       - src/caevpr/datasets/images.py
-      - src/caevpr/datasets/nordland.py
-      - src/caevpr/datasets/registry.py
-      - src/caevpr/datasets/robotcar.py
+      - src/caevpr/datasets/reader.py
       - src/caevpr/datasets/split.py
       - src/caevpr/datasets/traversal.py
-      - src/caevpr/datasets/uacampus.py
-      - src/caevpr/datasets/utm_folders.py
-      - src/caevpr/datasets/vpr_bench.py
       - src/caevpr/retrieval/search.py
       - src/caevpr/models
       - src/caevpr/store/checkpoints.py
@@ -297,16 +291,10 @@ stages:
         - src/caevpr/run/notebook.py
         - src/caevpr/run/progress.py
         - src/caevpr/run/provenance.py
-        - src/caevpr/datasets/gardens_point.py
         - src/caevpr/datasets/images.py
-        - src/caevpr/datasets/nordland.py
-        - src/caevpr/datasets/registry.py
-        - src/caevpr/datasets/robotcar.py
+        - src/caevpr/datasets/reader.py
         - src/caevpr/datasets/split.py
         - src/caevpr/datasets/traversal.py
-        - src/caevpr/datasets/uacampus.py
-        - src/caevpr/datasets/utm_folders.py
-        - src/caevpr/datasets/vpr_bench.py
         - src/caevpr/retrieval
         - src/caevpr/models
         - src/caevpr/store/checkpoints.py
@@ -364,16 +352,10 @@ stages:
       - src/caevpr/run/notebook.py
       - src/caevpr/run/progress.py
       - src/caevpr/run/provenance.py
-      - src/caevpr/datasets/gardens_point.py
       - src/caevpr/datasets/images.py
-      - src/caevpr/datasets/nordland.py
-      - src/caevpr/datasets/registry.py
-      - src/caevpr/datasets/robotcar.py
+      - src/caevpr/datasets/reader.py
       - src/caevpr/datasets/split.py
       - src/caevpr/datasets/traversal.py
-      - src/caevpr/datasets/uacampus.py
-      - src/caevpr/datasets/utm_folders.py
-      - src/caevpr/datasets/vpr_bench.py
       - src/caevpr/retrieval/search.py
       - src/caevpr/retrieval/stats.py
       - src/caevpr/models

@@ -76,10 +76,19 @@ def test_a_region_database_names_a_known_traversal_of_the_split_dataset_once(raw
     assert "an evaluation-only dataset has no regions" in _error(raw)
 
 
-def test_unknown_dataset_kind_lists_the_allowed(raw):
+def test_unknown_dataset_kind_lists_the_allowed(raw, tmp_path):
+    """The layouts are the reader registry's: an unknown one stops where the data is read and in `caevpr config`,
+    naming the key and every layout (params.py does not list them, so that training does not depend on the readers)."""
+    from caevpr.config import command
+    from caevpr.datasets import registry
+    from caevpr.datasets.traversal import DatasetError
+
     raw["data"]["kind"] = "kitti"
-    msg = _error(raw)
-    assert "data.kind" in msg and "robotcar_sdk" in msg
+    raw["data"]["root"] = str(tmp_path)
+    P = params.parse(raw)
+    with pytest.raises(DatasetError, match=r"data\.kind='kitti' .*choose one of robotcar_sdk, robotcar_authors, nordland"):
+        registry.open_dataset(P.data)
+    assert any("data.kind='kitti'" in m and "vpr_bench" in m for m in command.missing(P))
 
 
 def test_demo_route_must_fit_the_town(raw):
@@ -220,3 +229,23 @@ def test_every_params_key_a_stage_reads_is_in_each_configuration(config):
         for part in key.split("."):
             assert isinstance(node, dict) and part in node, f"{config}: {key} is missing (dvc.yaml's stages read it)"
             node = node[part]
+
+
+@pytest.mark.parametrize("name", ["efficientnet_lite0_128-128-128_c1_s43", "alexnet_caffenet_128-128-128_c1_authors_s44",
+                                  "vgg16_8-8-12_c2_last_s45", "alexnet_8-8-12_c2_s43", "efficientnet_lite0_128-128-32_c1"])
+def test_a_cae_name_is_formatted_and_parsed_in_one_place(name):
+    """Issue 60: the train stage's TrainConfig.name is models/cae_name.CAEName, which parses back to the same parts."""
+    from caevpr.models.cae_name import CAEName
+
+    n = CAEName.parse(name)
+    assert str(n) == name and CAEName.parse_shape(n.shape, n.backbone) == CAEName(**{**n.__dict__, "seed": None})
+    if n.seed is not None:
+        assert params.TrainConfig(n.backbone, n.d1, n.d2, n.d3, n.variant, n.seed, n.recipe).name == name
+    assert n.plain_c1 == (n.variant == "c1" and not n.recipe)
+
+
+def test_a_name_that_is_not_a_caes_says_what_one_is():
+    from caevpr.models.cae_name import CAEName
+
+    with pytest.raises(ValueError, match=r"not a CAE name \(<backbone>_<d1>-<d2>-<d3>_<variant>.*c1, c2, c2_last"):
+        CAEName.parse("alexnet_128-128_c1_s43")

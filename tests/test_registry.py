@@ -1,6 +1,7 @@
-"""Issue 60: a new descriptor method is one module and one registry line. A toy method is added to a copy of the
-package that way, and the evaluation lists and scores it, the report labels and colours it and `caevpr describe`
-offers it, with no other source file edited."""
+"""Issue 60: a new descriptor method, or a new dataset reader, is one module and one registry line. A toy method is
+added to a copy of the package that way, and the evaluation lists and scores it, the report labels and colours it and
+`caevpr describe` offers it; a toy reader likewise is accepted by the configuration, read by the registry and checked
+by `caevpr config`; with no other source file edited."""
 from __future__ import annotations
 
 import filecmp
@@ -89,29 +90,39 @@ print("RESULT" + json.dumps(out))
 '''
 
 
-def test_a_toy_method_is_one_module_and_one_registry_line(tmp_path):
+def package_with(tmp_path, module: str, text: str, line: str):
+    """A copy of the package with `module` (e.g. methods/toy.py) added and `line` put after the last registration line
+    of its subpackage's registry.py; returns the copy, having checked that nothing else differs."""
     copy = tmp_path / "src" / "caevpr"
     shutil.copytree(ROOT / "src" / "caevpr", copy, ignore=shutil.ignore_patterns("__pycache__"))
-    (copy / "methods" / "toy.py").write_text(TOY)
-    registry_file = copy / "methods" / "registry.py"
+    (copy / module).write_text(text)
+    registry_file = copy / module.split("/")[0] / "registry.py"
     lines = registry_file.read_text().splitlines(keepends=True)
-    last = max(i for i, line in enumerate(lines) if line.startswith("from .") and "import FAMILY as" in line)
-    lines.insert(last + 1, "from .toy import FAMILY as toy\n")  # the one line
+    last = max(i for i, x in enumerate(lines) if x.startswith("from .") and x.rstrip().endswith("# noqa: F401"))
+    lines.insert(last + 1, line + "\n")
     registry_file.write_text("".join(lines))
-
-    cmp = filecmp.dircmp(ROOT / "src" / "caevpr", copy, ignore=["__pycache__"])
 
     def changed(d: filecmp.dircmp, at: str = "") -> list[str]:
         return [at + f for f in d.diff_files + d.left_only + d.right_only] + [
             x for name, sub in d.subdirs.items() for x in changed(sub, f"{at}{name}/")]
 
-    assert sorted(changed(cmp)) == ["methods/registry.py", "methods/toy.py"]
+    assert sorted(changed(filecmp.dircmp(ROOT / "src" / "caevpr", copy, ignore=["__pycache__"]))) == sorted(
+        [module, registry_file.relative_to(copy).as_posix()])
+    return copy
 
-    probe = PROBE.format(tests=str(ROOT / "tests"), copy=str(copy), tmp=str(tmp_path), params=str(ROOT / "params.yaml"))
+
+def probe(tmp_path, script: str) -> dict:
+    """What `script` prints after RESULT, run with the package's copy under `tmp_path` first on sys.path."""
     env = dict(os.environ, PYTHONPATH=f"{tmp_path / 'src'}{os.pathsep}{os.environ.get('PYTHONPATH', '')}")
-    run = subprocess.run([sys.executable, "-c", probe], cwd=ROOT, env=env, capture_output=True, text=True, timeout=600)
+    run = subprocess.run([sys.executable, "-c", script], cwd=ROOT, env=env, capture_output=True, text=True, timeout=600)
     assert run.returncode == 0, run.stderr[-3000:]
-    out = json.loads(run.stdout.split("RESULT", 1)[1])
+    return json.loads(run.stdout.split("RESULT", 1)[1])
+
+
+def test_a_toy_method_is_one_module_and_one_registry_line(tmp_path):
+    copy = package_with(tmp_path, "methods/toy.py", TOY, "from .toy import FAMILY as toy  # noqa: F401")
+    out = probe(tmp_path, PROBE.format(tests=str(ROOT / "tests"), copy=str(copy), tmp=str(tmp_path),
+                                       params=str(ROOT / "params.yaml")))
 
     assert out["listed"] == [["toy", "efficientnet_lite0", 112]]  # listed for the default run's backbone, its C-d
     assert out["scored"]["queries"] == 8 and out["scored"]["R@1"] == pytest.approx(out["scored"]["by hand"])
@@ -124,6 +135,73 @@ def test_a_toy_method_is_one_module_and_one_registry_line(tmp_path):
     assert "toy" in " ".join(out["help"].split())
     assert out["described"] == [0, [3, 112]]
     assert "toy" not in registry.kinds()  # the package itself is untouched
+
+
+TOY_READER = '''\
+"""`toy_folders`: each traversal a folder of images in natural order, image i at place i (a test's reader)."""
+from __future__ import annotations
+
+import numpy as np
+
+from .images import list_images
+from .reader import Reader, Reading
+from .traversal import Traversal
+
+
+class ToyFolders(Reader):
+    kind = "toy_folders"
+
+    def read(self, root, specs):
+        travs = []
+        for s in specs:
+            files = list_images(root / (s.folder or s.name), "toy_folders")
+            travs.append(Traversal(s.name, s.condition, tuple(map(str, files)), frames=np.arange(len(files))))
+        return Reading(travs)
+
+
+READER = ToyFolders()
+'''
+
+READER_PROBE = '''
+import json, shutil, sys
+from pathlib import Path
+import caevpr
+assert caevpr.__file__.startswith({copy!r}), caevpr.__file__
+import yaml
+from caevpr.config import command, params
+from caevpr.datasets import registry
+
+raw = yaml.safe_load(Path({params!r}).read_text())
+raw["data"].update(kind="toy_folders", root={root!r})  # the default run's traversals, in folders of this layout
+P = params.parse(raw)
+ds = registry.open_dataset(P.data)
+out = {{"kinds": list(registry.READERS), "read": {{t.name: [len(t), t.condition, int(t.frames[-1])] for t in ds.traversals}},
+        "missing before": command.missing(P)}}
+shutil.rmtree(Path({root!r}) / {gone!r})
+out["missing after"] = command.missing(P)
+print("RESULT" + json.dumps(out))
+'''
+
+
+def test_a_toy_reader_is_one_module_and_one_registry_line(tmp_path):
+    import cv2
+    import numpy as np
+
+    copy = package_with(tmp_path, "datasets/toy_folders.py", TOY_READER,
+                        "from .toy_folders import READER as toy_folders  # noqa: F401")
+    import yaml
+
+    root = tmp_path / "toy"
+    traversals = yaml.safe_load((ROOT / "params.yaml").read_text())["data"]["traversals"]
+    for n, t in enumerate(traversals, start=3):
+        (root / t["name"]).mkdir(parents=True)
+        for i in range(n):
+            cv2.imwrite(str(root / t["name"] / f"img{i}.png"), np.full((8, 8, 3), 40 * i, np.uint8))
+    gone = traversals[-1]["name"]
+    out = probe(tmp_path, READER_PROBE.format(copy=str(copy), params=str(ROOT / "params.yaml"), root=str(root), gone=gone))
+    assert out["kinds"][-1] == "toy_folders"
+    assert out["read"] == {t["name"]: [n, t["condition"], n - 1] for n, t in enumerate(traversals, start=3)}
+    assert out["missing before"] == [] and out["missing after"] == [f"data (toy_folders): {root / gone} not found"]
 
 
 def test_every_registered_kind_has_a_label_a_colour_and_one_family():

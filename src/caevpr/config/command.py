@@ -22,6 +22,7 @@ import sys
 from pathlib import Path
 
 from ..datasets.registry import expected_paths
+from ..datasets.traversal import DatasetError
 from ..models.backbones import weights_problem
 from ..run.atomic import atomic_write
 from . import params as params_module
@@ -35,10 +36,15 @@ def missing(P) -> list[str]:
     for where, d in [("data", P.data)] + [(f"data.test_datasets[{i}]", d) for i, d in enumerate(P.data.test_datasets)]:
         if d.root == DEMO_ROOT:
             continue
+        try:
+            paths = expected_paths(d, where)
+        except DatasetError as err:  # a layout no reader has
+            out.append(str(err))
+            continue
         if not Path(d.root).is_dir():
             out.append(f"{where} ({d.kind}): dataset root {d.root} not found")
             continue
-        out += [f"{where} ({d.kind}): {p} not found" for p in expected_paths(d)[1:] if not p.exists()]
+        out += [f"{where} ({d.kind}): {p} not found" for p in paths[1:] if not p.exists()]
     for b in P.features.backbones:
         problem = weights_problem(b.name, b.weights)
         if problem:

@@ -12,13 +12,19 @@ from typing import Literal
 import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
+from ..models.backbones import ARCHITECTURES
+from ..models.cae import VARIANTS
+from ..models.cae_name import CAEName
+from ..models.pooling import POOLINGS
+
 DEFAULT_PATH = Path("params.yaml")
 
 DemoCondition = Literal["sun_cloud", "night", "autumn", "snow"]
-DatasetKind = Literal["robotcar_sdk", "robotcar_authors", "nordland", "uacampus", "gardens_point", "utm_folders", "vpr_bench"]
 Region = Literal["train", "val", "test"]
-BackboneName = Literal["vgg16", "alexnet", "alexnet_matconvnet", "alexnet_caffenet", "efficientnet_lite0", "efficientnet_lite1",
-                       "efficientnet_lite2"]
+# the layouts are datasets/registry.py's readers, checked where a dataset is read (the split stage, `caevpr config`):
+# not here, so that the stages that load params without reading a dataset (training) do not depend on the readers
+KIND_DESCRIPTION = "a dataset layout of datasets/registry.py (READERS)"
+BackboneName = Literal[tuple(ARCHITECTURES)]  # the backbones models/backbones.py registers
 
 
 class ParamsError(ValueError):
@@ -60,7 +66,7 @@ class DegradeParams(_Section):
 class TestDatasetParams(_Section):
     """An evaluation-only dataset: all its images are test images (the paper's Nordland and UACampus)."""
 
-    kind: DatasetKind
+    kind: str = Field(min_length=1, description=KIND_DESCRIPTION)
     root: str = Field(min_length=1)
     environment: str = "unknown"
     degrade: DegradeParams | None = Field(default=None, description="null: the images as they are")
@@ -70,7 +76,7 @@ class TestDatasetParams(_Section):
 class DataParams(_Section):
     """Which datasets the split and later stages read (never written to); readers: src/caevpr/datasets/registry.py."""
 
-    kind: DatasetKind = "robotcar_sdk"
+    kind: str = Field(default="robotcar_sdk", min_length=1, description=KIND_DESCRIPTION)
     root: str = Field(min_length=1)
     environment: str = "urban"
     skip_unreadable: bool = False
@@ -258,7 +264,7 @@ def _no_duplicates(name: str, values: list) -> list:
     return values
 
 
-Variant = Literal["c1", "c2", "c2_last"]
+Variant = Literal[VARIANTS]  # the CAE variants models/cae.py plans
 
 
 class ExtraRun(_Section):
@@ -386,7 +392,7 @@ class EvaluateParams(_Section):
     chunk: int = Field(ge=16, le=65_536, description="rows per chunk of the nearest-neighbour search (memory bound)")
     histogram_bins: int = Field(ge=10, le=10_000)
     raw: bool = Field(description="score the raw backbone map (flattened, L2-normalised)")
-    pooling: list[Literal["gem", "max", "avg"]] = Field(default_factory=list)
+    pooling: list[Literal[POOLINGS]] = Field(default_factory=list)
     gem_p: float = Field(default=3.0, gt=0.0, le=100.0)
     pca_dims: list[int] = Field(default_factory=list, description="PCA and PCA-whitening to these dimensions")
     equal_dim: bool = Field(default=True, description="also PCA and PCA-whitening at every trained CAE's dimension")
@@ -565,6 +571,10 @@ class TrainConfig:
     recipe: str = ""  # a recipe of train.recipes (its own epochs, batch size, colour jitter); "": train's own
 
     @property
+    def cae_name(self) -> CAEName:
+        return CAEName(self.backbone, self.d1, self.d2, self.d3, self.variant, self.recipe, self.seed)
+
+    @property
     def name(self) -> str:
-        recipe = f"_{self.recipe}" if self.recipe else ""
-        return f"{self.backbone}_{self.d1}-{self.d2}-{self.d3}_{self.variant}{recipe}_s{self.seed}"
+        """Its model folder's, metrics' and stage's name (models/cae_name.py)."""
+        return str(self.cae_name)

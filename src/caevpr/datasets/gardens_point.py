@@ -10,6 +10,7 @@ from pathlib import Path
 import numpy as np
 
 from .images import list_images
+from .reader import Reader, Reading
 from .traversal import DatasetError, Traversal
 
 FOLDERS = ("day_left", "day_right", "night_right")
@@ -33,3 +34,13 @@ def read(root: Path, specs) -> list[Traversal]:
         travs.append(Traversal(name=s.name, condition=s.condition, images=tuple(map(str, files)),
                                frames=np.asarray([place(p) for p in files], dtype=np.int64)))
     return travs
+
+
+class GardensPointReader(Reader):
+    kind = "gardens_point"
+
+    def read(self, root, specs):
+        return Reading(read(root, specs))
+
+
+READER = GardensPointReader()

@@ -20,6 +20,7 @@ import numpy as np
 import pandas as pd
 
 from .images import list_images
+from .reader import Reader, Reading
 from .traversal import DatasetError, Traversal
 
 GROUND_TRUTH = "GroundTruth.csv"
@@ -105,3 +106,13 @@ def read(root: Path, specs) -> list[Traversal]:
         Traversal(name=s.name, condition=s.condition, images=tuple(str(p) for p in files[s.name]), frames=frames[s.name])
         for s in specs
     ]
+
+
+class NordlandReader(Reader):
+    kind = "nordland"
+
+    def read(self, root, specs):
+        return Reading(read(root, specs))
+
+
+READER = NordlandReader()

@@ -1,4 +1,5 @@
-"""Open the datasets that `params.yaml` names (`data` section) as traversals, as they are distributed.
+"""Open the datasets that `params.yaml` names (`data` section) as traversals, as they are distributed; the readers
+(one module each, a `reader.Reader`) are listed here, one import line each: a new layout is a module and a line.
 
 One entry point for every stage, so the readers, the root check and the unreadable-image policy are the
 same everywhere. `data` is the dataset that is split into train/val/test regions; `data.test_datasets`
@@ -10,79 +11,33 @@ from __future__ import annotations
 import dataclasses
 import os
 from concurrent.futures import ThreadPoolExecutor
-from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
 from ..run.progress import progress
-from . import gardens_point, nordland, robotcar, uacampus, utm_folders, vpr_bench
 from .images import UnreadableImageError, check_readable
-from .traversal import DatasetError, GroundTruth, Traversal
+from .reader import Dataset, Reader, Reading
+from .traversal import DatasetError, Traversal
+
+# the readers, one line each (data.kind -> reader; each module's docstring describes its layout)
+from .robotcar import SDK as robotcar_sdk  # noqa: F401
+from .robotcar import AUTHORS as robotcar_authors  # noqa: F401
+from .nordland import READER as nordland  # noqa: F401
+from .uacampus import READER as uacampus  # noqa: F401
+from .gardens_point import READER as gardens_point  # noqa: F401
+from .utm_folders import READER as utm_folders  # noqa: F401
+from .vpr_bench import READER as vpr_bench  # noqa: F401
+
+READERS = {r.kind: r for r in list(globals().values()) if isinstance(r, Reader)}  # the lines above, in their order
 
 
-@dataclass
-class Reading:
-    """What a reader returns: the traversals, and where the dataset gives them, regions or a ground-truth matrix."""
-
-    traversals: list[Traversal]
-    regions: dict[str, np.ndarray] | None = None  # traversal -> region per image (the authors' RobotCar csv)
-    ground_truth: list[GroundTruth] = field(default_factory=list)
-
-
-def _robotcar_sdk(root: Path, specs) -> Reading:
-    return Reading([robotcar.read_run(root, s.name, s.condition, s.folder) for s in specs])
-
-
-def _robotcar_authors(root: Path, specs) -> Reading:
-    runs = [robotcar.read_authors_run(root, s.name, s.condition, s.folder) for s in specs]
-    return Reading([t for t, _ in runs], regions={t.name: r for t, r in runs})
-
-
-def _nordland(root: Path, specs) -> Reading:
-    return Reading(nordland.read(root, specs))
-
-
-def _uacampus(root: Path, specs) -> Reading:
-    travs, gt = uacampus.read(root, specs)
-    return Reading(travs, ground_truth=gt)
-
-
-def _gardens_point(root: Path, specs) -> Reading:
-    return Reading(gardens_point.read(root, specs))
-
-
-def _utm_folders(root: Path, specs) -> Reading:
-    return Reading(utm_folders.read_utm(root, specs))
-
-
-def _vpr_bench(root: Path, specs) -> Reading:
-    travs, gt = vpr_bench.read_vpr_bench(root, specs)
-    return Reading(travs, ground_truth=gt)
-
-
-# data.kind -> reader; each module's docstring describes its layout
-READERS = {
-    "robotcar_sdk": _robotcar_sdk,
-    "robotcar_authors": _robotcar_authors,
-    "nordland": _nordland,
-    "uacampus": _uacampus,
-    "gardens_point": _gardens_point,
-    "utm_folders": _utm_folders,
-    "vpr_bench": _vpr_bench,
-}
-
-
-@dataclass
-class Dataset:
-    """Every traversal the stages use, with what the datasets say about regions and ground truth."""
-
-    traversals: list[Traversal]
-    skipped: dict[str, str] = field(default_factory=dict)  # image path -> reason it was skipped as unreadable
-    regions: dict[str, np.ndarray] | None = None  # given by the split dataset (authors' RobotCar), else computed
-    ground_truth: list[GroundTruth] = field(default_factory=list)
-    test_only: set[str] = field(default_factory=set)  # traversals of evaluation-only datasets
-    environment: dict[str, str] = field(default_factory=dict)  # traversal -> environment (Table 1)
+def reader_of(params, where: str = "data") -> Reader:
+    """The reader of a dataset's params (`data` or an entry of `data.test_datasets`, named by `where`)."""
+    if params.kind not in READERS:
+        raise DatasetError(f"{where}.kind={params.kind!r} in params.yaml is not a dataset layout this package reads; "
+                           f"choose one of {', '.join(READERS)} (docs/datasets.md)")
+    return READERS[params.kind]
 
 
 def _unreadable(trav: Traversal, skip: bool, skipped: dict) -> np.ndarray:
@@ -114,7 +69,7 @@ def read_one(params, check_images: bool, skip_unreadable: bool, skipped: dict, w
             f"dataset root {root} ({where}.root in params.yaml) does not exist; set it to the folder that holds "
             f"the traversals" + (", or run the demo stage to generate the default one" if where == "data" else "")
         )
-    reading = READERS[params.kind](root, params.traversals)
+    reading = reader_of(params, where).read(root, params.traversals)
     if params.degrade is not None:
         d = params.degrade.degradation()
         reading = dataclasses.replace(reading, traversals=[dataclasses.replace(t, degrade=d) for t in reading.traversals])
@@ -145,22 +100,7 @@ def open_dataset(data, check_images: bool = True) -> Dataset:
     return ds
 
 
-def expected_paths(params) -> list[Path]:
-    """The folders and files a reader of `params` (`data` or a test dataset) needs, without reading them."""
-    root, kind = Path(params.root), params.kind
-    out = [root]
-    for i, s in enumerate(params.traversals):
-        if kind == "robotcar_sdk":
-            run = root / (s.folder or s.name)
-            out += [run / robotcar.IMAGE_DIR, run / robotcar.INS_FILE]
-        elif kind == "robotcar_authors":
-            run = root / (s.folder or s.name)
-            out += [run / robotcar.AUTHORS_CSV, run / robotcar.IMAGE_DIR]
-        elif kind == "uacampus":
-            out.append(root / (s.folder or uacampus.FOLDERS[min(i, 1)]))
-        elif kind == "vpr_bench":
-            out.append(root / (s.folder or vpr_bench.VPR_BENCH_FOLDERS[min(i, 1)]))
-        else:
-            out.append(root / (s.folder or s.name))
-    out += {"uacampus": [root / uacampus.GT_FILE], "vpr_bench": [root / vpr_bench.VPR_BENCH_GT]}.get(kind, [])
-    return out
+def expected_paths(params, where: str = "data") -> list[Path]:
+    """The dataset's root, then the folders and files its reader needs there (`Reader.expected`), without reading."""
+    root = Path(params.root)
+    return [root, *reader_of(params, where).expected(root, params.traversals)]

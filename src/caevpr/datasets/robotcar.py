@@ -17,6 +17,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from .reader import Reader, Reading
 from .traversal import DatasetError, Traversal
 
 IMAGE_DIR = Path("stereo") / "centre"
@@ -158,3 +159,32 @@ def write_ins(path: Path, timestamps: np.ndarray, easting: np.ndarray, northing:
     )
     path.parent.mkdir(parents=True, exist_ok=True)
     frame.to_csv(path, index=False, float_format="%.6f")
+
+
+class SDKReader(Reader):
+    """The RobotCar SDK's layout: <run>/stereo/centre/<timestamp>.png (Bayer GBRG) and <run>/gps/ins.csv."""
+
+    kind = "robotcar_sdk"
+
+    def read(self, root, specs):
+        return Reading([read_run(root, s.name, s.condition, s.folder) for s in specs])
+
+    def expected(self, root, specs):
+        return [p for s in specs for p in (root / (s.folder or s.name) / IMAGE_DIR, root / (s.folder or s.name) / INS_FILE)]
+
+
+class AuthorsReader(Reader):
+    """The authors' layout: <run>/<AUTHORS_CSV> with each image's region, beside the SDK's image folder."""
+
+    kind = "robotcar_authors"
+
+    def read(self, root, specs):
+        runs = [read_authors_run(root, s.name, s.condition, s.folder) for s in specs]
+        return Reading([t for t, _ in runs], regions={t.name: r for t, r in runs})
+
+    def expected(self, root, specs):
+        return [p for s in specs for p in (root / (s.folder or s.name) / AUTHORS_CSV, root / (s.folder or s.name) / IMAGE_DIR)]
+
+
+SDK = SDKReader()
+AUTHORS = AuthorsReader()

@@ -14,8 +14,6 @@ import os
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING
-
 import cv2
 import numpy as np
 import pandas as pd
@@ -23,10 +21,9 @@ import pandas as pd
 from ..run.atomic import atomic_write
 from ..run.progress import progress
 from .images import read_image
+from .reader import Dataset
 from .traversal import Degradation, EvalPair, Traversal
 
-if TYPE_CHECKING:
-    from .registry import Dataset
 
 REGIONS = ("train", "val", "test")
 EVAL_REGIONS = ("val", "test")
@@ -257,7 +254,7 @@ def make_pairs(traversals: dict[str, Traversal], regions: dict[str, np.ndarray],
     return out
 
 
-def split_dataset(dataset: "Dataset", sp) -> Split:
+def split_dataset(dataset: Dataset, sp) -> Split:
     """Run the whole split from `split` params on a `registry.Dataset`.
 
     The split dataset is subsampled and cut into regions (by position, or by frame), unless it gives its

@@ -8,6 +8,7 @@ from pathlib import Path
 import numpy as np
 import scipy.io
 
+from .reader import Reader, Reading
 from .traversal import DatasetError, GroundTruth, Traversal
 from .vpr_bench import database_and_query
 
@@ -35,3 +36,17 @@ def read(root: Path, specs) -> tuple[list[Traversal], list[GroundTruth]]:
     db, q = travs
     matrix = read_matrix(root / GT_FILE)
     return travs, [GroundTruth.checked(db, q, matrix, str(root / GT_FILE))]
+
+
+class UACampusReader(Reader):
+    kind = "uacampus"
+
+    def read(self, root, specs):
+        travs, gt = read(root, specs)
+        return Reading(travs, ground_truth=gt)
+
+    def expected(self, root, specs):
+        return [root / (s.folder or FOLDERS[min(i, 1)]) for i, s in enumerate(specs)] + [root / GT_FILE]
+
+
+READER = UACampusReader()

@@ -7,6 +7,7 @@ from pathlib import Path
 import numpy as np
 
 from .images import list_images
+from .reader import Reader, Reading
 from .traversal import DatasetError, Traversal
 
 UTM_LAYOUT = "images named @<utm_east>@<utm_north>@...@.jpg"
@@ -31,3 +32,13 @@ def read_utm(root: Path, specs) -> list[Traversal]:
         positions = np.asarray([utm_position(p) for p in files], dtype=float)
         travs.append(Traversal(name=s.name, condition=s.condition, images=tuple(map(str, files)), positions=positions))
     return travs
+
+
+class UTMFoldersReader(Reader):
+    kind = "utm_folders"
+
+    def read(self, root, specs):
+        return Reading(read_utm(root, specs))
+
+
+READER = UTMFoldersReader()

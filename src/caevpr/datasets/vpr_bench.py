@@ -8,6 +8,7 @@ from pathlib import Path
 import numpy as np
 
 from .images import list_images
+from .reader import Reader, Reading
 from .traversal import DatasetError, GroundTruth, Traversal
 
 VPR_BENCH_GT = "ground_truth_new.npy"
@@ -60,3 +61,17 @@ def read_vpr_bench(root: Path, specs) -> tuple[list[Traversal], list[GroundTruth
             )
         matrix[qi, refs] = True
     return travs, [GroundTruth.checked(db, q, matrix, str(path))]
+
+
+class VPRBenchReader(Reader):
+    kind = "vpr_bench"
+
+    def read(self, root, specs):
+        travs, gt = read_vpr_bench(root, specs)
+        return Reading(travs, ground_truth=gt)
+
+    def expected(self, root, specs):
+        return [root / (s.folder or VPR_BENCH_FOLDERS[min(i, 1)]) for i, s in enumerate(specs)] + [root / VPR_BENCH_GT]
+
+
+READER = VPRBenchReader()

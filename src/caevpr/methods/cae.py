@@ -15,23 +15,13 @@ from .method import Family, Method, chunked
 
 KIND = "cae"
 LETTER = {"alexnet": "A", "alexnet_matconvnet": "A", "alexnet_caffenet": "A", "vgg16": "V"}  # OursA / OursV; else OursE
-VARIANTS = ("c2_last", "c1", "c2")  # longest first: a name's variant is the first that its rest starts with
 CAE_CODES_BYTES = 4 << 30  # Context.cae_codes keeps at most this much (the real AlexNet run's seven c1 CAEs: about 0.7 GB)
 
 
-def variant_and_recipe(rest: str) -> tuple[str, str]:
-    """`c1_authors` -> (`c1`, `authors`): a CAE name's variant and, for a CAE of train.recipes, its recipe."""
-    for v in VARIANTS:
-        if rest == v or rest.startswith(f"{v}_"):
-            return v, rest[len(v) + 1:]
-    return rest, ""
-
-
 def cae_label(m: Method, suffix: str = "") -> str:
-    widths, variant = m.shape.split("+")[0].split("_", 1)
-    variant, recipe = variant_and_recipe(variant)
-    recipe = f", {recipe} recipe" if recipe else ""
-    return f"Ours{LETTER.get(m.backbone, 'E')} {widths} {variant}{recipe}{suffix} ({m.dim}-d)"
+    n = m.cae_name
+    recipe = f", {n.recipe} recipe" if n.recipe else ""
+    return f"Ours{LETTER.get(m.backbone, 'E')} {n.widths} {n.variant}{recipe}{suffix} ({m.dim}-d)"
 
 
 def cae_methods(P, backbone: str) -> list[Method]:

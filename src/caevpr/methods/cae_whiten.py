@@ -10,6 +10,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from ..models.cae_name import CAEName
 from ..models.pca import PCAModel, fit_pca
 from ..retrieval import search
 from ..run.atomic import atomic_write, file_digest
@@ -24,15 +25,14 @@ WHITENED_CAE_DIM = 1024  # besides its own dimension, every c1 CAE's codes are P
 RECORD = "whitening.json"  # beside checkpoints.WHITENING: the weights and maps it was made from
 
 
-def whitens(variant: str, recipe: str = "") -> bool:
+def whitens(name: CAEName) -> bool:
     """Whether the evaluation whitens a CAE's codes: the c1 CAEs of the train lists (not a recipe's)."""
-    return variant == "c1" and not recipe
+    return name.plain_c1
 
 
 def whitened_caes(caes: list[Method]) -> list[Method]:
     """Every whitened method of `caes` (cae methods): per c1 CAE, its dimension and WHITENED_CAE_DIM where smaller."""
-    return [Method(KIND, m.backbone, d, config=f"{m.config}+w{d}") for m in caes
-            if whitens(*cae.variant_and_recipe(m.shape.split("_", 1)[1]))
+    return [Method(KIND, m.backbone, d, config=f"{m.config}+w{d}") for m in caes if whitens(m.cae_name)
             for d in sorted({m.dim, min(m.dim, WHITENED_CAE_DIM)})]
 
 

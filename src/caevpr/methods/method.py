@@ -12,6 +12,8 @@ from typing import TYPE_CHECKING, Callable
 
 import numpy as np
 
+from ..models.cae_name import CAEName
+
 if TYPE_CHECKING:
     from ..datasets.traversal import EvalPair
     from ..retrieval.search import Descriptors
@@ -50,18 +52,23 @@ class Method:
         return " ".join(x for x in (self.kind, self.backbone, detail) if x)
 
     @property
+    def cae_name(self) -> CAEName:
+        """The trained CAE's name, parsed (models/cae_name.py)."""
+        return CAEName.parse(self.cae_config)
+
+    @property
     def shape(self) -> str:
         """A CAE's widths and variant (`128-128-128_c1`, without its seed; `128-128-128_c1+w1024` for its whitened
         codes); a PCA's or projection's dimension."""
         if not self.trained:
             return self.config
-        base, plus, whitening = self.config[len(self.backbone) + 1:].partition("+")
-        return base.rsplit("_s", 1)[0] + plus + whitening
+        _, plus, whitening = self.config.partition("+")
+        return self.cae_name.shape + plus + whitening
 
     @property
     def seed(self) -> int | None:
         """The training seed of a CAE (`..._s43`); None for methods with nothing trained."""
-        return int(self.cae_config.rsplit("_s", 1)[1]) if self.trained else None
+        return self.cae_name.seed if self.trained else None
 
     @property
     def group(self) -> str:
@@ -187,11 +194,14 @@ def register(family: Family) -> Family:
 
 
 def family_of(kind: str) -> Family:
+    if not _FAMILIES:  # a family module imported alone (the train stage's cae_whiten): the registry registers them all
+        import importlib
+
+        importlib.import_module(f"{__package__}.registry")
     try:
         return _FAMILIES[kind]
     except KeyError:
-        known = ", ".join(_FAMILIES) or "none (import caevpr.methods.registry)"
-        raise ValueError(f"unknown method kind {kind!r}; known: {known}") from None
+        raise ValueError(f"unknown method kind {kind!r}; known: {', '.join(_FAMILIES)}") from None
 
 
 def families() -> list[Family]:

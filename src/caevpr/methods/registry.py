@@ -14,13 +14,13 @@ from .context import Context, Sources, pca_path
 from .method import Family, Fit, Method, distinct, families, family_of, is_trained, register, slug
 
 # the families, one line each, in the order they are listed and tabled
-from .raw import FAMILY as raw
-from .pooling import FAMILY as pooling
-from .pca import FAMILY as pca
-from .projection import FAMILY as projection
-from .cae import FAMILY as cae
-from .cae_whiten import FAMILY as cae_whiten
-from .netvlad import FAMILY as netvlad
+from .raw import FAMILY as raw  # noqa: F401
+from .pooling import FAMILY as pooling  # noqa: F401
+from .pca import FAMILY as pca  # noqa: F401
+from .projection import FAMILY as projection  # noqa: F401
+from .cae import FAMILY as cae  # noqa: F401
+from .cae_whiten import FAMILY as cae_whiten  # noqa: F401
+from .netvlad import FAMILY as netvlad  # noqa: F401
 
 for _family in [v for v in list(globals().values()) if isinstance(v, Family)]:  # the lines above, in their order
     register(_family)

@@ -14,6 +14,7 @@ import numpy as np
 import pandas as pd
 
 from ..methods import registry
+from ..models.cae_name import CAEName
 from ..run.atomic import atomic_write
 from .claims import headline_order
 from .pair_results import PairResults, scores, top1, validation_sources
@@ -115,9 +116,9 @@ def table2(results: dict[str, PairResults], pair: str) -> pd.DataFrame:
     s = s[s["kind"] == "cae"]
     rows = []
     for _, r in s.iterrows():
-        widths, variant = r["shape"].split("_", 1)
-        d1, d2, d3 = (int(x) for x in widths.split("-"))
-        rows.append({"Method": r["label"].split(" ")[0], "backbone": r["backbone"], "d1": d1, "d2": d2, "d3": d3,
+        n = CAEName.parse_shape(r["shape"])
+        variant = n.variant + (f"_{n.recipe}" if n.recipe else "")  # (a recipe's CAE: its own row)
+        rows.append({"Method": r["label"].split(" ")[0], "backbone": r["backbone"], "d1": n.d1, "d2": n.d2, "d3": n.d3,
                      "c1": "✓" if variant == "c1" else "×", "c2": "✓" if variant.startswith("c2") else "×",
                      "variant": variant, "Output dimension": r["dim"], "R@1": round(r["R@1"], 3), "seeds": r["seeds"]})
     return pd.DataFrame(rows).sort_values(["backbone", "variant", "d1", "d2", "d3"]).reset_index(drop=True)
