@@ -21,7 +21,15 @@ stages:
       - src/caevpr/models/cae.py
       - src/caevpr/models/cae_name.py
       - src/caevpr/models/pooling.py
+      - src/caevpr/config/data.py
+      - src/caevpr/config/demo.py
+      - src/caevpr/config/evaluate.py
+      - src/caevpr/config/features.py
       - src/caevpr/config/params.py
+      - src/caevpr/config/report.py
+      - src/caevpr/config/section.py
+      - src/caevpr/config/split.py
+      - src/caevpr/config/train.py
       - src/caevpr/report/figures.py
       - src/caevpr/report/output.py
     params:
@@ -62,7 +70,15 @@ stages:
       - src/caevpr/models/cae.py
       - src/caevpr/models/cae_name.py
       - src/caevpr/models/pooling.py
+      - src/caevpr/config/data.py
+      - src/caevpr/config/demo.py
+      - src/caevpr/config/evaluate.py
+      - src/caevpr/config/features.py
       - src/caevpr/config/params.py
+      - src/caevpr/config/report.py
+      - src/caevpr/config/section.py
+      - src/caevpr/config/split.py
+      - src/caevpr/config/train.py
       - src/caevpr/report/figures.py
       - src/caevpr/report/output.py
       - ${data.root}              # (data.test_datasets' roots are tracked through the data params only)
@@ -107,7 +123,15 @@ stages:
       - src/caevpr/models/pooling.py
       - src/caevpr/store/extract.py
       - src/caevpr/store/features.py
+      - src/caevpr/config/data.py
+      - src/caevpr/config/demo.py
+      - src/caevpr/config/evaluate.py
+      - src/caevpr/config/features.py
       - src/caevpr/config/params.py
+      - src/caevpr/config/report.py
+      - src/caevpr/config/section.py
+      - src/caevpr/config/split.py
+      - src/caevpr/config/train.py
       - src/caevpr/stages/features.py
       - src/caevpr/report/output.py
       - data/split
@@ -158,7 +182,15 @@ stages:
       - src/caevpr/models/pca.py
       - src/caevpr/models/pooling.py
       - src/caevpr/store
+      - src/caevpr/config/data.py
+      - src/caevpr/config/demo.py
+      - src/caevpr/config/evaluate.py
+      - src/caevpr/config/features.py
       - src/caevpr/config/params.py
+      - src/caevpr/config/report.py
+      - src/caevpr/config/section.py
+      - src/caevpr/config/split.py
+      - src/caevpr/config/train.py
       - src/caevpr/methods/cae.py
       - src/caevpr/methods/cae_whiten.py
       - src/caevpr/methods/context.py
@@ -254,7 +286,15 @@ stages:
       - src/caevpr/store/features.py
       - src/caevpr/store/mapsets.py
       - src/caevpr/store/scores.py
+      - src/caevpr/config/data.py
+      - src/caevpr/config/demo.py
+      - src/caevpr/config/evaluate.py
+      - src/caevpr/config/features.py
       - src/caevpr/config/params.py
+      - src/caevpr/config/report.py
+      - src/caevpr/config/section.py
+      - src/caevpr/config/split.py
+      - src/caevpr/config/train.py
       - src/caevpr/methods
       - src/caevpr/stages/baselines.py
       - data/split
@@ -301,7 +341,15 @@ stages:
         - src/caevpr/store/features.py
         - src/caevpr/store/mapsets.py
         - src/caevpr/store/scores.py
+        - src/caevpr/config/data.py
+        - src/caevpr/config/demo.py
+        - src/caevpr/config/evaluate.py
+        - src/caevpr/config/features.py
         - src/caevpr/config/params.py
+        - src/caevpr/config/report.py
+        - src/caevpr/config/section.py
+        - src/caevpr/config/split.py
+        - src/caevpr/config/train.py
         - src/caevpr/methods
         - src/caevpr/stages/evaluate.py
         - data/split
@@ -363,7 +411,15 @@ stages:
       - src/caevpr/store/features.py
       - src/caevpr/store/mapsets.py
       - src/caevpr/store/scores.py
+      - src/caevpr/config/data.py
+      - src/caevpr/config/demo.py
+      - src/caevpr/config/evaluate.py
+      - src/caevpr/config/features.py
       - src/caevpr/config/params.py
+      - src/caevpr/config/report.py
+      - src/caevpr/config/section.py
+      - src/caevpr/config/split.py
+      - src/caevpr/config/train.py
       - src/caevpr/methods
       - src/caevpr/report
       - data/split

@@ -12,7 +12,7 @@ import torchvision
 from skimage import data as skdata
 
 from caevpr.models import backbones as B
-from caevpr.config.params import BackboneName
+from caevpr.config.section import BackboneName
 
 # ImageNet class indices of the three domestic-cat classes (tabby, tiger cat, Egyptian cat)
 CAT_CLASSES = {281, 282, 285}

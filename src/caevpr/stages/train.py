@@ -420,6 +420,23 @@ def launch(processes: int, params_path: str, cfg: TrainConfig, split_dir, featur
     subprocess.run(cmd, check=True)
 
 
+def run_stage(P, cfg: TrainConfig, data: Inputs, params_path: str, split_dir, features_dir, models_dir) -> Result:
+    """The train stage of one configuration: trained here (or, with train.processes > 1, by torchrun, this process
+    then reloading the finished checkpoint), resumed or reloaded; its reports written; and for a CAE whose codes the
+    evaluation whitens (methods/cae_whiten.py), the PCA of its codes made once, beside it."""
+    from ..methods import cae_whiten
+    from ..store.checkpoints import load_model
+
+    if P.train.processes > 1:
+        launch(P.train.processes, params_path, cfg, split_dir, features_dir, models_dir)
+    folder = Path(models_dir) / cfg.name
+    result = train(cfg, P.train.recipe_for(cfg.recipe), data.train_set, data.val_set, data.val_pairs, data.stores, folder)
+    write_reports(result, f"reports/metrics/train_{cfg.name}.json", f"reports/train/{cfg.name}.csv")
+    if cae_whiten.whitens(cfg.cae_name):
+        cae_whiten.code_whitening(load_model(folder / LAST, data.train_set.shape), data.train_set, folder)
+    return result
+
+
 def main(argv: list[str] | None = None) -> int:
     """`python -m caevpr.stages.train ...` alone, or `torchrun --nproc_per_node N -m caevpr.stages.train ...`: train one
     configuration into <models>/<config>/ (the train stage then finds it complete and only reports it)."""
