@@ -182,7 +182,7 @@ def test_every_stage_depends_on_exactly_the_code_its_notebook_reaches(stage):
     notebook = ROOT / next(w for w in s["cmd"].split() if w.endswith(".ipynb"))
     assert f"notebooks/{notebook.name}" in s["deps"]
     listed = [d for d in s["deps"] if d.startswith("src/")]
-    assert listed == code_deps(notebook), f"{stage}: deps should list {code_deps(notebook)}"
+    assert listed == code_deps(notebook), f"{stage}: deps should list {code_deps(notebook)} (python tests/test_architecture.py writes them)"
 
 
 @pytest.mark.parametrize("bad", ["up", "private", "circle"])
@@ -215,3 +215,43 @@ def test_a_circle_closed_inside_a_function_is_found(tmp_path, monkeypatch):
     assert import_graph() == {"models": set(), "models.a": {"models.b"}, "models.b": {"models.a"}}
     with pytest.raises(pytest.fail.Exception, match="import circle"):
         test_no_import_circle()
+
+
+def write_code_deps(dvc_yaml: Path = ROOT / "dvc.yaml") -> list[str]:
+    """Rewrite each stage's src/ deps in dvc.yaml to its notebook's import closure (`code_deps`), in place, keeping
+    every other line (comments, anchors); returns the stages whose deps changed."""
+    import re
+
+    lines, out, stage, changed = dvc_yaml.read_text().splitlines(keepends=True), [], None, []
+    i = 0
+    while i < len(lines):
+        if m := re.match(r"^  ([a-z_]+):\s*$", lines[i]):
+            stage = m.group(1)
+        if re.match(r"^\s+- src/caevpr/", lines[i]):
+            indent, old = lines[i][:lines[i].index("-")], []
+            while i < len(lines) and re.match(r"^\s+- src/caevpr/", lines[i]):
+                old.append(lines[i].split("#")[0].strip()[2:])
+                i += 1
+            notebook = ROOT / next(w for w in stages()[stage]["cmd"].split() if w.endswith(".ipynb"))
+            new = code_deps(notebook)
+            changed += [stage] if new != old else []
+            out += [f"{indent}- {d}\n" for d in new]
+            continue
+        out.append(lines[i])
+        i += 1
+    dvc_yaml.write_text("".join(out))
+    return changed
+
+
+def test_the_deps_writer_restores_a_stages_closure(tmp_path):
+    """`python tests/test_architecture.py` puts back a src dep removed by hand, and only there."""
+    original = (ROOT / "dvc.yaml").read_text()
+    edited = original.replace("      - src/caevpr/datasets/split.py\n", "", 1)
+    assert edited != original
+    (tmp_path / "dvc.yaml").write_text(edited)
+    assert write_code_deps(tmp_path / "dvc.yaml") == ["split"]
+    assert (tmp_path / "dvc.yaml").read_text() == original
+
+
+if __name__ == "__main__":  # python tests/test_architecture.py: dvc.yaml's src deps made the import closure
+    print("dvc.yaml: src deps rewritten for", ", ".join(write_code_deps()) or "no stage (already the closure)")
