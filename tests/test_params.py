@@ -249,3 +249,25 @@ def test_a_name_that_is_not_a_caes_says_what_one_is():
 
     with pytest.raises(ValueError, match=r"not a CAE name \(<backbone>_<d1>-<d2>-<d3>_<variant>.*c1, c2, c2_last"):
         CAEName.parse("alexnet_128-128_c1_s43")
+
+
+def test_dvc_yaml_spells_each_cae_name_as_cae_name_formats_it():
+    """dvc.yaml's templates cannot call CAEName, so they spell the name (`${item.backbone}_${item.d1}-...`) in the train
+    stages' cmd and outs: each, filled in with a configuration's values, is that configuration's name."""
+    import re
+
+    import yaml
+
+    from conftest import ROOT
+
+    stages = yaml.safe_load((ROOT / "dvc.yaml").read_text())["stages"]
+    item = {"backbone": "alexnet_caffenet", "d1": 8, "d2": 16, "d3": 32, "variant": "c2_last", "seed": 44}
+    for stage, recipe in (("train", ""), ("train_extra", ""), ("train_recipe", "authors")):
+        body = stages[stage].get("do", stages[stage])
+        texts = [body["cmd"], *[next(iter(o)) if isinstance(o, dict) else o for o in body["outs"]]]
+        names = {m for t in texts for m in re.findall(r"\$\{item\.backbone\}_[^ /]*?\$\{item\.seed\}", t)}
+        assert names, stage
+        want = params.TrainConfig(**item, recipe=recipe).name
+        for name in names:
+            filled = re.sub(r"\$\{item\.(\w+)\}", lambda m: str({**item, "recipe": recipe}[m[1]]), name)
+            assert filled == want, (stage, name)

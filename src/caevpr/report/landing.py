@@ -75,10 +75,16 @@ def machines(provenance_dir: str | Path) -> list[str]:
     return seen
 
 
+DEMO_NOTE = ("No pair of this run is one of the paper's datasets (report.paper_datasets is empty): the default dataset is a "
+             "synthetic smoke-test town, and its numbers test the code, not the paper's claims.")
+
+
 def run_info(P, train_summaries: dict[str, dict], provenance_dir: str | Path = "reports/provenance",
-             note: str = "", identities: dict[str, str] | None = None) -> RunInfo:
-    """`identities`: backbone -> what its weights were (`pair_results.weights_identities`), shown beside the params' value."""
+             identities: dict[str, str] | None = None) -> RunInfo:
+    """`identities`: backbone -> what its weights were (`pair_results.weights_identities`), shown beside the params' value;
+    a run none of whose pairs is one of the paper's datasets says so (DEMO_NOTE)."""
     identities = identities or {}
+    note = "" if P.report.paper_datasets else DEMO_NOTE
     return RunInfo(
         dataset=P.data.describe(),
         backbones={b.name: str(b.weights) + (f"; {identities[b.name]}" if identities.get(b.name, b.weights) != b.weights else "")
