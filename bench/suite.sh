@@ -34,7 +34,7 @@ time_suite() {  # $1 commit; prints the seconds pytest took and the peak MB of i
   # --basetemp: pytest's folders of this run only (pytest-xdist gives each worker its own folder under it)
   (cd "$home/repo" && . .venv/bin/activate && python -m pytest --basetemp="$base" >"$dir/pytest-$rev.log" 2>&1) || true  # failures are reported below
   t1=$(date +%s.%N)
-  kill "$sampler"
+  kill "$sampler" 2>/dev/null || true  # (it may have ended: seen once in session 59, which stopped the script)
   rm -rf "$home" "$base"
   awk -v a="$t0" -v b="$t1" 'BEGIN { printf "%.0f ", b - a }'
   sort -n "$dir/disk-$rev.log" | tail -1
